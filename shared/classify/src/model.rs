@@ -48,6 +48,11 @@ pub struct TrainingInfo {
     pub confusion: ConfusionMatrix,
     /// Its score on a second, held-out dataset, when one was given.
     pub holdout: Option<HoldoutInfo>,
+    /// Leave-one-group-out scores on the training dataset: for each group (a part shape, a
+    /// nuisance), the chosen hyperparameters fitted on the windows outside it and scored on
+    /// the windows in it (files written before it have none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub leave_one_group_out: Vec<GroupScore>,
     /// When it was trained, RFC 3339 UTC.
     pub trained_at: String,
     /// What trained it (`layerguard-classify <version>`).
@@ -72,6 +77,34 @@ pub struct HoldoutInfo {
     /// have none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub localisation: Option<LocalisationInfo>,
+    /// Accuracy by group of windows (part shape, nuisance, defect shape), worst first (files
+    /// written before it have none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub groups: Vec<GroupScore>,
+}
+
+/// The accuracy of a model on one group of windows: `part:wall`, `nuisance:fan`,
+/// `defect:pit`, ...
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GroupScore {
+    /// `<axis>:<value>`.
+    pub group: String,
+    /// Windows in the group.
+    pub windows: usize,
+    /// Of those, classified right.
+    pub correct: usize,
+}
+
+impl GroupScore {
+    /// Correct over windows (1 for an empty group).
+    pub fn accuracy(&self) -> f64 {
+        if self.windows == 0 {
+            1.0
+        } else {
+            self.correct as f64 / self.windows as f64
+        }
+    }
 }
 
 /// The localisation check of a held-out set: every true defect region the window saw should
@@ -364,6 +397,11 @@ mod tests {
             test_accuracy: accuracy(&y, &pred),
             confusion: ConfusionMatrix::new(&y, &pred),
             holdout: None,
+            leave_one_group_out: vec![GroupScore {
+                group: "part:wall".into(),
+                windows: 10,
+                correct: 9,
+            }],
             trained_at: rfc3339(1_798_761_599),
             trainer: "test".into(),
         };
@@ -424,6 +462,11 @@ mod tests {
                 not_in_view: 0,
                 none_windows_with_regions: 0,
             }),
+            groups: vec![GroupScore {
+                group: "nuisance:fan".into(),
+                windows: 4,
+                correct: 3,
+            }],
         };
         assert_eq!(
             holdout.localisation.as_ref().map(|l| l.fraction()),
@@ -437,9 +480,16 @@ mod tests {
         let mut value: serde_json::Value = serde_json::from_str(&text).unwrap();
         if let Some(h) = value["training"]["holdout"].as_object_mut() {
             h.remove("localisation");
+            h.remove("groups");
+        }
+        if let Some(t) = value["training"].as_object_mut() {
+            t.remove("leave_one_group_out");
         }
         let old = ModelFile::from_json(&value.to_string(), "test").unwrap();
-        assert_eq!(old.training.holdout.map(|h| h.localisation), Some(None));
+        assert!(old.training.leave_one_group_out.is_empty());
+        let old = old.training.holdout.expect("held-out record");
+        assert_eq!(old.localisation, None);
+        assert!(old.groups.is_empty());
     }
 
     #[test]

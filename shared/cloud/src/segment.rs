@@ -71,7 +71,7 @@ pub struct SegmentParams {
 
 impl Default for SegmentParams {
     /// `min_height` 1.0 mm, `max_height` 2.5 mm, `column` 0.25 mm, `column_depth` 0.75 mm,
-    /// `min_plane_fraction` 0.05, RANSAC defaults.
+    /// `min_plane_fraction` 0.01 (a thin wall in a 50 mm line holds a few per cent), RANSAC defaults.
     fn default() -> Self {
         Self {
             ransac: RansacParams::default(),
@@ -79,7 +79,7 @@ impl Default for SegmentParams {
             max_height: 2.5,
             column: 0.25,
             column_depth: 0.75,
-            min_plane_fraction: 0.05,
+            min_plane_fraction: 0.01,
         }
     }
 }

@@ -8,23 +8,30 @@
 //!    deviations of it, so a bulge can neither lift nor tilt it, while a wavy layer gets the
 //!    middle of its ripple). The plane is turned to face `+z`: above the layer is positive.
 //!    A fitted plane is checked against a substrate the segmentation left in the window
-//!    ([`top`]): then the top is the surface above it, and the lower one is dropped. Points
-//!    more than `max_defect_height_mm` from the plane are not on the top either;
+//!    ([`top`]): then the top is the surface above it, and the lower one is dropped. Then it is
+//!    checked against the window's plateau ([`reference::settle_on_plateau`](crate::reference::settle_on_plateau)): one large
+//!    defect of one sign (a trench along a thin wall, a pit over a third of a ring's top) pulls
+//!    and tilts a least-squares plane off the layer's top, and the plane holding the most
+//!    points within `±t/4` replaces it when no second level rivals it (a ripple's crests and
+//!    troughs do). Points more than `max_defect_height_mm` from the plane are not on the top;
 //! 2. **distances and split** — signed distance `d` of every point (paper Eq. 3). A point far
 //!    under the highest point of its grid cell is not on the surface (`under_surface_mm`:
 //!    reflection streaks, the rim of a wall) and joins no set. Near the border the window's own
 //!    roll-off, measured from the outline inwards, is taken off `d` ([`rolloff`]). Then the
-//!    split of Eq. 4 at `t/2`: `P_U` (`d > t/2`), `P_L` (`d < −t/2`), `P_O` (the rest). `P_L`
-//!    is split once more: the points inside the *edge band* along the outline of the top
-//!    surface ([`surface`]) are the roll-off of the layer's border, the others are dent
-//!    candidates;
-//! 3. **DBSCAN** ([`dbscan`], scikit-learn's semantics) on each of the four sets separately;
+//!    split of Eq. 4 at `t/2`: `P_U` (`d > t/2`), `P_L` (`d < −t/2`), `P_O` (the rest);
+//! 3. **DBSCAN** ([`dbscan`], scikit-learn's semantics) on each set separately. A cluster of
+//!    `P_L` that lies wholly inside the *edge band* along the outline of the top surface
+//!    ([`surface`]) is the steep rim of the layer's border rolling off; one that reaches past
+//!    the band is a dent, its part in the band included (a collapsed edge is deepest at the
+//!    border);
 //! 4. **regions** ([`region`]) — each cluster located in the workpiece frame: bulge, dent,
 //!    roll-off or flat, with point count, centroid, box, peak deviation, area and in-plane
 //!    bounding rectangle. Bulges and dents are marked specks (no defect candidate) when under
 //!    `min_region_area_mm2`, when their peak stays within `min_peak_layers · t` of the plane
-//!    (a hysteresis threshold: grown from `t/2`, a candidate must reach `t`), or, for a bulge,
-//!    when it floats above the surface instead of rising from it;
+//!    or does not pass `t/2` by three times the window's measured noise ([`NOISE_PEAKS`]: the
+//!    noise is the spread of the heights within a grid cell, so the threshold follows the
+//!    sensor, not one generator), or, for a bulge, when it floats above the surface instead of
+//!    rising from it;
 //! 5. **features** ([`features`]) — the paper's 12 (Table 1) and 7 more, in a fixed order.
 //!
 //! [`spearman`] holds Eq. 5 and the feature selection the training command runs over a dataset.
@@ -35,16 +42,18 @@
 //!   `±t/2`, and those that do are scattered. DBSCAN calls a point noise unless `min_pts`
 //!   points lie within `eps`, and a cluster that forms anyway on a crest is a speck, too small
 //!   or too shallow: neither enters the features. Rq measures the roughness itself.
-//! - *Edge roll-off* (the rounded shoulder of the top layer's border drops below `−t/2`, by up
-//!   to two layers over up to 2.5 mm in the held-out data): the window measures the profile of
-//!   its rolling border and lifts the points near it by that much ([`rolloff`]), so neither
-//!   the roll-off nor the texture riding on it reaches `−t/2`, however wide it is; what is left
-//!   below `−t/2` within `edge_band_mm` of the outline (the steep outer rim) forms `RollOff`
-//!   regions, never `Dent` ones. The outline is the boundary to the *outside* of the footprint:
-//!   a shadowed hole inside a pit does not make an outline, so a real dent is not eaten by the
-//!   band. A dent at the border (a collapsed edge) is deeper than the border's profile there
-//!   and stays a `Dent` region, its depth measured below the roll-off; its part in the band
-//!   shows in MaxED, which a classifier can weigh.
+//! - *Edge roll-off* (the rounded shoulder of the top layer's border drops below `−t/2`, from
+//!   0.2 mm wide and a fraction of a layer deep to 2.5 mm and two layers): the window measures
+//!   the profile of its rolling border and lifts the points near it by that much
+//!   ([`rolloff`]), so neither the roll-off nor the texture riding on it reaches `−t/2`,
+//!   however wide it is. Roll-off is judged along the edge: a stretch of border rolls only
+//!   when the border within 10 mm of it rolls too, so a collapsed edge on a border that does
+//!   not roll is no profile to lift it by, and on one that does it is deeper than the
+//!   profile and stays below `−t/2`. What is left below `−t/2` wholly within `edge_band_mm`
+//!   of the outline (the steep outer rim, mixed pixels) forms `RollOff` regions; a cluster
+//!   reaching further in is a `Dent`. The outline is the boundary to the *outside* of the
+//!   footprint: a shadowed hole inside a pit does not make an outline, and the band is a
+//!   fraction of a millimetre, so a pit on a 2 mm wall keeps its whole top.
 //! - *Leftover outliers and reflections*: isolated points are DBSCAN noise in whatever set they
 //!   fall; a clump of spatter is a speck; a streak of points displaced behind the surface is
 //!   under the surface; a patch floating above it is a detached speck. The robust plane fit
@@ -242,6 +251,9 @@ fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }
 
+/// How many noise standard deviations a region's peak must reach past `t/2`.
+pub const NOISE_PEAKS: f64 = 3.0;
+
 /// The four sets DBSCAN runs on, in region order.
 const SETS: [RegionKind; 4] = [
     RegionKind::Bulge,
@@ -308,6 +320,17 @@ pub fn identify(
         },
         other => (plane, other, None),
     };
+    // A large defect of one sign may have pulled the fitted plane off the layer's plateau.
+    let plane = match plane_origin {
+        PlaneOrigin::Fitted { .. } => {
+            let on_top: Cow<'_, [Point3<f32>]> = match &kept {
+                Some(k) => Cow::Owned(k.iter().map(|&i| points[i as usize]).collect()),
+                None => Cow::Borrowed(points),
+            };
+            reference::settle_on_plateau(&on_top, &plane, p.layer_thickness_mm).unwrap_or(plane)
+        }
+        _ => plane,
+    };
     // Nothing this far from the top's plane is on the top (and it would widen the footprint).
     let on_top =
         |i: u32| plane.signed_distance_f32(&points[i as usize]).abs() <= p.max_defect_height_mm;
@@ -372,11 +395,13 @@ pub fn identify(
     for (i, l) in local.iter_mut().enumerate() {
         l.z = rolloff.lift(surface.cell(i), l.z);
     }
+    let noise_mm = surface.noise(&on_surface);
     timings.surface_ms = ms(stage);
 
     let stage = Instant::now();
     let mut sets: [Vec<u32>; 4] = Default::default();
     let mut under = 0;
+    let mut in_band = 0;
     let mut inline_d2 = 0.0f64;
     for (i, l) in local.iter().enumerate() {
         if on_surface[i].is_none() {
@@ -386,7 +411,8 @@ pub fn identify(
         let set = if l.z > half32 {
             0
         } else if l.z < -half32 {
-            if surface.in_band(i) { 2 } else { 1 }
+            in_band += usize::from(surface.in_band(i));
+            1
         } else {
             inline_d2 += f64::from(l.z) * f64::from(l.z);
             3
@@ -414,14 +440,28 @@ pub fn identify(
                 groups[*c as usize].push(i);
             }
         }
-        clusters.extend(groups.into_iter().map(|g| (*kind, g)));
+        // `P_L` is clustered whole: a cluster that lies wholly in the edge band is the rim of
+        // the border rolling off; one that reaches past it (a collapsed edge, a pit at the
+        // border) is a dent, rim included.
+        clusters.extend(groups.into_iter().map(|g| {
+            let kind = match kind {
+                RegionKind::Dent if g.iter().all(|&i| surface.in_band(i as usize)) => {
+                    RegionKind::RollOff
+                }
+                k => *k,
+            };
+            (kind, g)
+        }));
     }
     timings.dbscan_ms = ms(stage);
 
     let stage = Instant::now();
     let limits = region::SpeckLimits {
         min_area_mm2: p.min_region_area_mm2,
-        min_peak_mm: p.min_peak_layers * p.layer_thickness_mm,
+        // A region must rise past `t/2` by more than the noise does: its peak is the largest
+        // of many noisy heights.
+        min_peak_mm: (p.min_peak_layers * p.layer_thickness_mm)
+            .max(half + NOISE_PEAKS * noise_mm),
         half_layer_mm: half,
         attach_mm: f64::from(params.dbscan().eps_mm()),
     };
@@ -454,7 +494,7 @@ pub fn identify(
     timings.regions_ms = ms(stage);
     timings.total_ms = ms(start);
 
-    let [upper, dent, edge, inline] = sets.map(|s| s.len());
+    let [upper, lower, _, inline] = sets.map(|s| s.len());
     Ok(Identification {
         plane,
         plane_origin,
@@ -463,8 +503,8 @@ pub fn identify(
             off_top: total - points.len(),
             under_surface: under,
             upper,
-            lower: dent + edge,
-            lower_in_edge_band: edge,
+            lower,
+            lower_in_edge_band: in_band,
             inline,
             noise,
         },
@@ -526,10 +566,13 @@ mod tests {
         Plane::from_coefficients(0.0, 0.0, 1.0, 0.0).expect("plane")
     }
 
+    /// The given z = 0 plane; regions of 0.2 mm² and more count (the hand-built ones are
+    /// small).
     fn given(edge_band_mm: f64) -> IdentifyValidParams {
         IdentifyParams::new()
             .plane(PlaneSource::Given(z_plane()))
             .edge_band(edge_band_mm)
+            .min_region_area(0.2)
             .check()
             .expect("params")
     }
@@ -665,17 +708,22 @@ mod tests {
                 .iter()
                 .any(|r| r.points == 144 - 16 && close(r.peak_deviation_mm, -0.4))
         );
-        // The collapsed edge: only its part beyond the band (1.0 mm) is a dent.
+        // The collapsed edge reaches past the band (1.0 mm): a dent, its part in the band
+        // included.
         let collapsed = dents
             .iter()
             .find(|r| close(r.peak_deviation_mm, -0.6))
             .expect("collapsed edge");
         assert!(
-            collapsed.bbox.min.x > 0.9 && collapsed.bbox.max.x < 2.5,
+            collapsed.bbox.min.x < 0.1 && collapsed.bbox.max.x < 2.5,
             "{collapsed:?}"
         );
+        // 25 x 10 points, less the inner column that shares its cells with the top beyond the
+        // step (0.6 mm under its cell's highest point: not on the surface).
+        assert_eq!(collapsed.points, 240, "{collapsed:?}");
+        // The rim, wholly in the band, rolls off.
         assert!(id.regions.iter().any(|r| r.kind == RegionKind::RollOff));
-        assert!(close(id.features.get("MaxED").expect("named"), 0.6));
+        assert!(close(id.features.get("MaxED").expect("named"), 0.3));
         assert!(id.features.get("%E").expect("named") > 5.0);
         // The same window without its defects has no dent at all.
         let clean = top(|i, j| {
@@ -769,6 +817,53 @@ mod tests {
             dents[0]
         );
         assert!(dents[0].peak_deviation_mm < -0.4, "{:?}", dents[0]);
+    }
+
+    #[test]
+    fn a_collapsed_edge_on_a_border_that_does_not_roll_stays_a_dent() {
+        // A flat top whose border does not roll, but for one collapsed stretch 7 mm along it,
+        // 0.5 mm deep at the border and back to the top 2 mm in: the only rolling rim. Its own
+        // depth is no roll-off profile to lift it by.
+        let pts = top(|i, j| {
+            let (x, y) = xy(i, j);
+            Some(if (1.5..8.5).contains(&y) && x < 2.0 {
+                -0.5 * (1.0 - x / 2.0)
+            } else {
+                0.0
+            })
+        });
+        let id = identify(&pts, None, &given(0.6)).expect("identify");
+        let dents: Vec<&Region> = id.defect_regions().collect();
+        assert_eq!(dents.len(), 1, "{:?}", id.regions);
+        assert!((dents[0].centroid.y - 5.0).abs() < 0.2, "{:?}", dents[0]);
+        assert!(dents[0].centroid.x < 1.0, "{:?}", dents[0]);
+        assert!(dents[0].peak_deviation_mm < -0.45, "{:?}", dents[0]);
+    }
+
+    #[test]
+    fn a_trench_along_a_thin_wall_does_not_pull_the_plane_off_the_top() {
+        // A wall top 3 mm wide and 30 mm long at z = 5 with a trench 1.6 mm wide along its
+        // middle, 0.5 mm deep: half the top. The robust least-squares plane sits under the
+        // top, and the shoulders would read as two bulges.
+        let mut pts = Vec::new();
+        for i in 0..300 {
+            for j in 0..30 {
+                let (x, y) = (0.05 + 0.1 * i as f32, 0.05 + 0.1 * j as f32);
+                let q = ((y - 1.5) / 0.8).abs();
+                let trench = if q < 1.0 { -0.5 * (1.0 - q * q) } else { 0.0 };
+                let texture = 0.01 * ((i + j) % 3) as f32;
+                pts.push(Point3::new(x, y, 5.0 + trench + texture));
+            }
+        }
+        let params = IdentifyParams::new().edge_band(0.0).check().expect("params");
+        let id = identify(&pts, None, &params).expect("identify");
+        assert!(
+            (id.plane.signed_distance(&Point3::new(15.0, 0.5, 5.01)) as f32).abs() < 0.02,
+            "{:?}",
+            id.plane
+        );
+        let kinds: Vec<RegionKind> = id.defect_regions().map(|r| r.kind).collect();
+        assert_eq!(kinds, vec![RegionKind::Dent], "{:?}", id.regions);
     }
 
     #[test]

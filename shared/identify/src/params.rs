@@ -81,23 +81,26 @@ pub struct IdentifyParams {
     /// Side of the in-plane grid cells used for areas and the surface outline, mm (default 0.2:
     /// twice the cleaning stage's voxel, so a dense top leaves no empty cell).
     pub cell_mm: f64,
-    /// Width of the band along the outline of the top surface in which points still below
-    /// `−t/2` after the roll-off profile is taken off (the steep outer rim, the part of a
-    /// collapsed edge at the border) count as edge roll-off rather than dent, mm (default 1.0;
-    /// 0 turns the band off).
+    /// Width of the band along the outline of the top surface, mm (default 0.6; 0 turns the
+    /// band off). A cluster of `P_L` (after the roll-off profile is taken off) that lies wholly
+    /// in the band is the steep outer rim of the border, a roll-off region; one that reaches
+    /// past it (a collapsed edge, a pit at the border) is a dent, its part in the band
+    /// included. The band is as wide as the narrowest roll-offs and the mixed pixels of a rim,
+    /// and narrower than any dent of 1 mm² or more.
     pub edge_band_mm: f64,
     /// How far in from the outline the window's edge roll-off is measured and taken off the
     /// heights, mm (default 4.0, past the widest roll-off; 0 turns it off; see
     /// [`crate::rolloff`]).
     pub rolloff_profile_mm: f64,
     /// Bulge and dent regions smaller than this are specks (roughness crests, spatter,
-    /// leftover outliers) and stay out of the features, mm² (default 0.2).
+    /// leftover outliers) and stay out of the features, mm² (default 1.0, a third of the
+    /// smallest defect worth a pause).
     pub min_region_area_mm2: f64,
     /// Bulge and dent regions whose peak lies less than this many layer thicknesses from the
-    /// plane are specks too (default 1.0; 0.5 keeps every region, the paper's split alone).
-    /// A hysteresis threshold: a region grows from `±t/2` but must reach `±t` somewhere. What
-    /// only just passes `t/2` is texture and noise on a plane that a defect covering most of a
-    /// narrow top has shifted, or the crest of a wall whose whole top rolls off.
+    /// plane are specks too (default 0.5: the paper's split alone). Whatever the value, a
+    /// region's peak must also pass `t/2` by three times the window's measured noise
+    /// ([`crate::NOISE_PEAKS`]): the peak is the largest of many noisy heights, and a texture
+    /// crest that noise lifts past `t/2` is no defect.
     pub min_peak_layers: f64,
     /// A point more than this below the highest point of its grid cell is not on the top
     /// surface and belongs to no set, mm (default 0.4). The top is a height field whose flanks
@@ -120,10 +123,10 @@ impl Default for IdentifyParams {
             plane: PlaneSource::Fit,
             dbscan: DbscanParams::default(),
             cell_mm: 0.2,
-            edge_band_mm: 1.0,
+            edge_band_mm: 0.6,
             rolloff_profile_mm: 4.0,
-            min_region_area_mm2: 0.2,
-            min_peak_layers: 1.0,
+            min_region_area_mm2: 1.0,
+            min_peak_layers: 0.5,
             under_surface_mm: 0.4,
             max_defect_height_mm: 2.5,
         }
@@ -309,7 +312,7 @@ mod tests {
         assert_eq!(p.layer_thickness_mm, 0.3);
         assert_eq!(p.dbscan.eps_mm, 0.4);
         assert_eq!(p.dbscan.min_pts, 10);
-        assert_eq!(p.edge_band_mm, 1.0);
+        assert_eq!(p.edge_band_mm, 0.6);
         match p.plane {
             PlaneSource::Given(plane) => assert_eq!(plane.coefficients(), [0.0, 0.0, 1.0, -5.0]),
             other => panic!("expected a given plane, got {other:?}"),

@@ -118,6 +118,116 @@ pub fn fit_reference_plane(
     ))
 }
 
+/// Least share of the points a plateau must hold within `±t/4` to be the layer's top: a
+/// sine ripple's crest holds under 30 %, a top with one large trench or bulge most of it.
+pub const PLATEAU_SHARE: f64 = 0.4;
+
+/// A second height holding this share of the plateau's points makes the window two-levelled
+/// (a ripple's crests and troughs): the plane stays between them.
+pub const RIVAL_SHARE: f64 = 0.8;
+
+/// Random planes tried for the plateau.
+const PLATEAU_TRIALS: usize = 200;
+
+/// Moves a fitted `plane` onto the window's dominant plateau, when one large defect of one sign
+/// pulled or tilted it off: a trench along a thin wall, a bulge over much of a narrow top, a
+/// large pit on one side of a ring. Returns the plane refitted to the plateau, or `None` when
+/// the plane stays.
+///
+/// The plateau is the plane through three of the points that holds the most points within
+/// `±t/4` (RANSAC), refitted to those points. It replaces the fitted plane when it holds at
+/// least [`PLATEAU_SHARE`] of the points and no other height `t/2` or more away from it holds
+/// [`RIVAL_SHARE`] as many (a ripple has two such levels, its crests and troughs, and the
+/// fitted plane, between them, is the right one). A defect's own points spread over its whole
+/// depth while a layer's top does not, so a defect cannot outweigh the plateau unless it
+/// covers most of the window.
+pub fn settle_on_plateau(
+    points: &[Point3<f32>],
+    plane: &Plane,
+    layer_thickness_mm: f64,
+) -> Option<Plane> {
+    let t = layer_thickness_mm;
+    let stride = points.len().div_ceil(SAMPLE / 4).max(1);
+    let sample: Vec<Point3<f64>> = points.iter().step_by(stride).map(wide).collect();
+    if sample.len() < 30 {
+        return None;
+    }
+    let keep = t / 4.0;
+    let support = |q: &Plane| sample.iter().filter(|p| q.signed_distance(p).abs() <= keep).count();
+    let mut best = (support(plane), *plane);
+    let mut rng = 0x9E37_79B9_7F4A_7C15_u64;
+    let mut next = |n: usize| {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        (rng % n as u64) as usize
+    };
+    for _ in 0..PLATEAU_TRIALS {
+        let (a, b, c) = (
+            sample[next(sample.len())],
+            sample[next(sample.len())],
+            sample[next(sample.len())],
+        );
+        let normal = (b - a).cross(&(c - a));
+        // Only planes near the fitted one's attitude: the layer's top, not a flank.
+        if normal.norm() < 1e-9 || normal.normalize().dot(&plane.normal()).abs() < 0.996 {
+            continue;
+        }
+        let Ok(candidate) = Plane::from_point_normal(&a, &normal) else {
+            continue;
+        };
+        let n = support(&candidate);
+        if n > best.0 {
+            best = (n, candidate);
+        }
+    }
+    let (most, rough) = best;
+    let refit = Plane::fit(
+        sample
+            .iter()
+            .copied()
+            .filter(|p| rough.signed_distance(p).abs() <= keep),
+    )
+    .ok()?
+    .facing_up();
+    let centre = Point3::from(
+        sample.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / sample.len() as f64,
+    );
+    let moved = (refit.signed_distance(&centre) - plane.signed_distance(&centre)).abs();
+    if moved <= t * SHIFT_LAYERS && refit.angle_to(plane) < TURN_PLATEAU_RAD {
+        return None;
+    }
+    if (most as f64) < PLATEAU_SHARE * sample.len() as f64 {
+        return None;
+    }
+    // The most populated height `t/2` or more from the plateau, in bins of `t/10`.
+    let bin = t / 10.0;
+    let reach = 4.0 * t;
+    let bins = (2.0 * reach / bin).ceil() as usize;
+    let mut hist = vec![0usize; bins];
+    for p in &sample {
+        let r = refit.signed_distance(p);
+        if r.abs() < reach {
+            hist[(((r + reach) / bin) as usize).min(bins - 1)] += 1;
+        }
+    }
+    let half = (keep / bin).round() as usize;
+    let height = |b: usize| (b as f64 + 0.5) * bin - reach;
+    let rival = (0..bins)
+        .filter(|&b| height(b).abs() >= t / 2.0)
+        .map(|b| hist[b.saturating_sub(half)..(b + half + 1).min(bins)].iter().sum::<usize>())
+        .max()
+        .unwrap_or(0);
+    ((rival as f64) < RIVAL_SHARE * most as f64).then_some(refit)
+}
+
+/// A plateau plane turned less than this from the fitted one (and moved less than
+/// [`SHIFT_LAYERS`]) is the same plane, radians (0.05 degrees).
+const TURN_PLATEAU_RAD: f64 = 8.7e-4;
+
+/// A plateau this many layers or less from the plane is the plane's own (texture skews it).
+const SHIFT_LAYERS: f64 = 0.2;
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -31,6 +31,10 @@ use crate::surface::{SIDE, Surface, chamfer};
 /// Width of the rim whose depth tells a rolling border from a cut, mm.
 pub const RIM_MM: f64 = 0.4;
 
+/// Radius along the border over which a rim cell's neighbours must roll too, mm: a collapsed
+/// edge is a few mm to about 20 mm long, a roll-off runs along the whole border.
+pub const BORDER_MM: f64 = 10.0;
+
 /// Side of the square over which the rim's depth is averaged, mm.
 pub const SMOOTH_MM: f64 = 1.0;
 
@@ -100,9 +104,15 @@ impl RollOff {
             r,
         );
         let rolling_depth = -f64::from(half_layer_mm) / 2.0;
-        let rolls: Vec<bool> = (0..nu * nv)
-            .map(|c| is_rim(c) && count_box[c] > 0.0 && sum_box[c] / count_box[c] < rolling_depth)
+        let rim_depth: Vec<(usize, f64)> = (0..nu * nv)
+            .filter(|&c| is_rim(c) && count_box[c] > 0.0)
+            .map(|c| (c, sum_box[c] / count_box[c]))
             .collect();
+        let border = border_median(&rim_depth, nv, cell);
+        let mut rolls = vec![false; nu * nv];
+        for (&(c, depth), &around) in rim_depth.iter().zip(&border) {
+            rolls[c] = depth < rolling_depth && around < rolling_depth;
+        }
         let rolling_cells = rolls.iter().filter(|&&r| r).count();
         if rolling_cells == 0 {
             return Self::none(nu * nv);
@@ -172,6 +182,40 @@ impl RollOff {
         }
         (z - self.profile[s as usize]).min(0.0)
     }
+}
+
+/// For each rim cell `(cell, depth)`, the median depth of the rim cells within [`BORDER_MM`]
+/// of it: what the border next to it does. A stretch of border deeper than the border around
+/// it (a collapsed edge on a border that does not roll) has a shallow median and does not
+/// roll; a border that rolls all along has its own depth.
+fn border_median(rim: &[(usize, f64)], nv: usize, cell_mm: f64) -> Vec<f64> {
+    // Rim cells are few (the outline's length in cells, a few rows deep); a stride keeps the
+    // neighbours of each cell to a few thousand on any window.
+    let stride = (rim.len() / 4000).max(1);
+    let sample: Vec<(f64, f64, f64)> = rim
+        .iter()
+        .step_by(stride)
+        .map(|&(c, d)| ((c / nv) as f64 * cell_mm, (c % nv) as f64 * cell_mm, d))
+        .collect();
+    let r2 = BORDER_MM * BORDER_MM;
+    let mut near = Vec::new();
+    rim.iter()
+        .map(|&(c, d)| {
+            let (u, v) = ((c / nv) as f64 * cell_mm, (c % nv) as f64 * cell_mm);
+            near.clear();
+            near.extend(
+                sample
+                    .iter()
+                    .filter(|(su, sv, _)| (su - u).powi(2) + (sv - v).powi(2) <= r2)
+                    .map(|s| s.2),
+            );
+            if near.is_empty() {
+                return d;
+            }
+            let mid = near.len() / 2;
+            *near.select_nth_unstable_by(mid, f64::total_cmp).1
+        })
+        .collect()
 }
 
 /// Sum of `values` over the `(2r + 1)²` square around each cell of an `nu x nv` grid (clipped

@@ -187,6 +187,49 @@ impl Surface {
         tops
     }
 
+    /// The measurement noise of the surface, mm: `1.4826 · MAD` of the heights `z` of the
+    /// points (`None`: a point left out) from the median height of their cell. A cell is
+    /// narrower than any defect and texture, so within it the heights differ by the sensor's
+    /// noise (and a little slope); the median absolute deviation ignores the few cells on a
+    /// steep flank. 0 when no cell holds two points.
+    pub fn noise(&self, z: &[Option<f32>]) -> f64 {
+        let cells = self.stamp.len();
+        // Points of each cell, gathered by a counting sort of the cell indices.
+        let mut start = vec![0u32; cells + 1];
+        for (c, z) in self.cell_of.iter().zip(z) {
+            if z.is_some() {
+                start[*c as usize + 1] += 1;
+            }
+        }
+        for c in 0..cells {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut values = vec![0.0f32; start[cells] as usize];
+        for (c, z) in self.cell_of.iter().zip(z) {
+            if let Some(z) = z {
+                let at = &mut fill[*c as usize];
+                values[*at as usize] = *z;
+                *at += 1;
+            }
+        }
+        let mut deviations = Vec::with_capacity(values.len());
+        for c in 0..cells {
+            let v = &mut values[start[c] as usize..start[c + 1] as usize];
+            if v.len() < 2 {
+                continue;
+            }
+            let mid = v.len() / 2;
+            let m = *v.select_nth_unstable_by(mid, f32::total_cmp).1;
+            deviations.extend(v.iter().map(|z| (z - m).abs()));
+        }
+        if deviations.is_empty() {
+            return 0.0;
+        }
+        let mid = deviations.len() / 2;
+        1.4826 * f64::from(*deviations.select_nth_unstable_by(mid, f32::total_cmp).1)
+    }
+
     /// Area and bounding rectangle of the cells of the points `indices` (not empty).
     pub fn footprint(&mut self, indices: &[u32]) -> Footprint {
         self.next_stamp += 1;

@@ -31,7 +31,7 @@ use nalgebra::Point3;
 use crate::reference::{FitReport, fit_reference_plane};
 
 /// Fewest points above `t`, as a fraction of the window, that can be an upper surface.
-pub const MIN_UPPER_FRACTION: f64 = 0.02;
+pub const MIN_UPPER_FRACTION: f64 = 0.005;
 
 /// Largest angle between the two planes, radians (5 degrees): the substrate and the top of a
 /// part built on it are parallel.
