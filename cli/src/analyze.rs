@@ -29,15 +29,11 @@ pub struct Args {
     /// Nominal layer thickness t, mm (paper Table 2: 0.2–0.3).
     #[arg(long)]
     layer_thickness: f64,
-    /// Reference plane a,b,c,d of a·x + b·y + c·z + d = 0 (e.g. from the CAD model); without
-    /// it the plane is fitted to the cleaned top.
-    #[arg(
-        long,
-        value_delimiter = ',',
-        num_args = 4,
-        allow_negative_numbers = true
-    )]
-    plane: Option<Vec<f64>>,
+    /// Reference plane a,b,c,d of a·x + b·y + c·z + d = 0 (e.g. from the CAD model), one
+    /// argument of four comma-separated numbers (`--plane 0,0,1,-10.5`, `--plane=-6e-05,0,1,-3`);
+    /// without it the plane is fitted to the cleaned top.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_plane)]
+    plane: Option<[f64; 4]>,
     /// Model file (default: deploy/models/default.json of the project).
     #[arg(long)]
     model: Option<PathBuf>,
@@ -79,6 +75,22 @@ struct Output {
     counts: layerguard_cloud::pipeline::StageCounts,
     features: Vec<(&'static str, f64)>,
     timings: Timings,
+}
+
+/// `a,b,c,d`: four finite numbers.
+fn parse_plane(text: &str) -> Result<[f64; 4], String> {
+    let values: Vec<f64> = text
+        .split(',')
+        .map(|v| {
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| format!("{:?} is not a finite number", v.trim()))
+        })
+        .collect::<Result<_, _>>()?;
+    <[f64; 4]>::try_from(values)
+        .map_err(|v| format!("four numbers a,b,c,d are needed, got {}", v.len()))
 }
 
 /// Runs `layerguard analyze`.

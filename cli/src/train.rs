@@ -18,6 +18,7 @@
 //! A window that cannot be read, cleaned or identified is skipped with its reason, and
 //! counted in the summary; the run fails only if no window is left.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -27,10 +28,14 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use layerguard_classify::model::{ClassLocalisation, HoldoutInfo, LocalisationInfo, now_rfc3339};
-use layerguard_classify::ndarray::Array2;
+use layerguard_classify::model::{
+    ClassLocalisation, GroupScore, HoldoutInfo, LocalisationInfo, now_rfc3339,
+};
+use layerguard_classify::ndarray::{Array2, ArrayView2, Axis};
 use layerguard_classify::search::{self, SearchConfig, default_grid};
-use layerguard_classify::{CLASS_NAMES, ConfusionMatrix, Kind, ModelFile, TrainingInfo, plot};
+use layerguard_classify::{
+    CLASS_NAMES, ConfusionMatrix, Kind, ModelFile, Pipeline, TrainingInfo, plot,
+};
 use layerguard_cloud::{CleanParams, pcd};
 use layerguard_identify::{
     FEATURE_COUNT, IdentifyParams, NAMES, PAPER_FEATURE_COUNT, RegionKind, SelectionParams,
@@ -79,6 +84,25 @@ struct WindowLine {
     /// The true defect regions (a dataset without them is scored on its classes only).
     #[serde(default)]
     defects: Vec<TruthLine>,
+    /// Part shape (`block`, `wall`, `cylinder`, `ring`): a group of the scores by group.
+    #[serde(default)]
+    part: Option<String>,
+    /// The window's nuisance tags (`fan`, `tilt`, `high_noise`, ...): groups too.
+    #[serde(default)]
+    nuisance_tags: Vec<String>,
+    /// Shape of its defect (`blob`, `pit`, `ripple`, ..., `none`): a group too.
+    #[serde(default)]
+    defect_shape: Option<String>,
+}
+
+impl WindowLine {
+    /// The groups the window belongs to: `part:<shape>`, `nuisance:<tag>`, `defect:<shape>`.
+    fn groups(&self) -> Vec<String> {
+        let mut groups: Vec<String> = self.part.iter().map(|p| format!("part:{p}")).collect();
+        groups.extend(self.nuisance_tags.iter().map(|t| format!("nuisance:{t}")));
+        groups.extend(self.defect_shape.iter().map(|d| format!("defect:{d}")));
+        groups
+    }
 }
 
 /// The fields of a true defect region (`layerguard_synth::dataset::RegionLabel`) that the
@@ -223,6 +247,8 @@ struct Extracted {
     files: Vec<String>,
     /// The located and true regions of each row.
     regions: Vec<(Vec<Located>, Vec<SeenTruth>)>,
+    /// The groups of each row ([`WindowLine::groups`]).
+    groups: Vec<Vec<String>>,
     skipped: Vec<String>,
 }
 
@@ -261,6 +287,7 @@ fn extract(
         labels: Vec::new(),
         files: Vec::new(),
         regions: Vec::new(),
+        groups: Vec::new(),
         skipped: Vec::new(),
     };
     for (w, r) in windows.iter().zip(results) {
@@ -270,6 +297,7 @@ fn extract(
                 out.labels.push(w.label);
                 out.files.push(w.file.clone());
                 out.regions.push((f.located, f.truths));
+                out.groups.push(w.groups());
             }
             Some(Err(e)) => out.skipped.push(e),
             None => out.skipped.push(format!("{}: not processed", w.file)),
@@ -476,6 +504,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         test_accuracy: best.test_accuracy,
         confusion: best.confusion.clone(),
         holdout: None,
+        leave_one_group_out: Vec::new(),
         trained_at: now_rfc3339(),
         trainer: format!("layerguard-classify {}", env!("CARGO_PKG_VERSION")),
     };
@@ -502,6 +531,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         let (localisation, missed) = localise(held, &pred);
         print_localisation(&localisation, &missed);
+        let groups = group_scores(&held.groups, &held_y, &pred);
+        print_groups("held-out accuracy by group, worst first:", &groups);
         info.holdout = Some(HoldoutInfo {
             dataset: dir.display().to_string(),
             windows: held.rows.len(),
@@ -509,8 +540,33 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             accuracy: confusion.accuracy(),
             confusion,
             localisation: Some(localisation),
+            groups,
         });
     }
+    info.leave_one_group_out =
+        leave_one_group_out(&best.best, x.view(), &labels, &data.groups, cfg.seed);
+    print_groups(
+        &format!(
+            "leave one group out ({}, trained without the group, scored on it), worst first:",
+            best.kind.abbrev()
+        ),
+        &info.leave_one_group_out,
+    );
+    let worst = |scores: &[GroupScore]| {
+        scores
+            .iter()
+            .find(|s| s.windows >= MIN_GROUP)
+            .map_or("-".to_string(), |s| {
+                format!("{} {:.2} %", s.group, s.accuracy() * 100.0)
+            })
+    };
+    println!(
+        "headline (worst group of {MIN_GROUP}+ windows): held-out {}; left out {}",
+        info.holdout
+            .as_ref()
+            .map_or("-".to_string(), |h| worst(&h.groups)),
+        worst(&info.leave_one_group_out)
+    );
     let model = ModelFile::new(names, best.best.clone(), best.model.clone(), info)?;
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)
@@ -525,6 +581,85 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     write_figures(&args.out, considered, &columns, &data.labels, &comparison)?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// Fewest windows a group needs for its own score to be the headline, or to be left out.
+const MIN_GROUP: usize = 8;
+
+/// The accuracy of `pred` in every group of `groups` (per row), worst first.
+fn group_scores(groups: &[Vec<String>], truth: &[usize], pred: &[usize]) -> Vec<GroupScore> {
+    let mut counts: BTreeMap<&str, (usize, usize)> = BTreeMap::new();
+    for ((row, &t), &p) in groups.iter().zip(truth).zip(pred) {
+        for g in row {
+            let c = counts.entry(g).or_default();
+            c.0 += 1;
+            c.1 += usize::from(t == p);
+        }
+    }
+    let mut scores: Vec<GroupScore> = counts
+        .into_iter()
+        .map(|(g, (windows, correct))| GroupScore {
+            group: g.to_string(),
+            windows,
+            correct,
+        })
+        .collect();
+    scores.sort_by(|a, b| a.accuracy().total_cmp(&b.accuracy()));
+    scores
+}
+
+/// Leave one group out: for each part shape and nuisance with [`MIN_GROUP`] windows in it and
+/// outside it, `params` fitted on the rows outside and scored on the rows inside, worst
+/// first. A group whose complement cannot be fitted (a class missing) is left out of the list.
+fn leave_one_group_out(
+    params: &layerguard_classify::Params,
+    x: ArrayView2<'_, f64>,
+    y: &[usize],
+    groups: &[Vec<String>],
+    seed: u64,
+) -> Vec<GroupScore> {
+    let names: BTreeSet<&String> = groups
+        .iter()
+        .flatten()
+        .filter(|g| g.starts_with("part:") || g.starts_with("nuisance:"))
+        .collect();
+    let mut scores = Vec::new();
+    for name in names {
+        let (inside, outside): (Vec<usize>, Vec<usize>) =
+            (0..y.len()).partition(|&i| groups[i].contains(name));
+        if inside.len() < MIN_GROUP || outside.len() < MIN_GROUP {
+            continue;
+        }
+        let pick = |rows: &[usize]| rows.iter().map(|&i| y[i]).collect::<Vec<usize>>();
+        let fitted = Pipeline::fit(params, x.select(Axis(0), &outside).view(), &pick(&outside), seed)
+            .and_then(|m| m.predict(x.select(Axis(0), &inside).view()));
+        match fitted {
+            Ok(pred) => {
+                let truth = pick(&inside);
+                scores.push(GroupScore {
+                    group: name.clone(),
+                    windows: inside.len(),
+                    correct: truth.iter().zip(&pred).filter(|(t, p)| t == p).count(),
+                });
+            }
+            Err(e) => eprintln!("leave out {name}: not fitted: {e}"),
+        }
+    }
+    scores.sort_by(|a, b| a.accuracy().total_cmp(&b.accuracy()));
+    scores
+}
+
+fn print_groups(title: &str, scores: &[GroupScore]) {
+    println!("{title}");
+    for s in scores {
+        println!(
+            "  {:<28} {:>4} / {:<4} {:>7.2} %",
+            s.group,
+            s.correct,
+            s.windows,
+            s.accuracy() * 100.0
+        );
+    }
 }
 
 /// Match distance of the localisation check, in the plane, mm.

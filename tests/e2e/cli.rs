@@ -25,6 +25,9 @@ fn dataset(dir: &Path, n: usize, seed: u64) -> anyhow::Result<Vec<Value>> {
         &n.to_string(),
         "--seed",
         &seed.to_string(),
+        // The ranges the shipped model was trained on (the default is now `broad`).
+        "--ranges",
+        "standard",
     ])?;
     anyhow::ensure!(
         out.status.success(),
@@ -135,6 +138,47 @@ fn a_truncated_pcd_is_a_clear_error_with_exit_code_2() -> anyhow::Result<()> {
     assert!(out.stdout.is_empty());
     let out = layerguard(&["analyze", "/nonexistent.pcd", "--layer-thickness", "0.25"])?;
     assert_eq!(out.status.code(), Some(2));
+    Ok(())
+}
+
+#[test]
+fn analyze_takes_the_plane_as_four_comma_separated_numbers() -> anyhow::Result<()> {
+    let tmp = tempfile::tempdir()?;
+    let dir = tmp.path().join("ds");
+    let labels = dataset(&dir, 1, 5)?;
+    let file = dir.join("window_00000.pcd").display().to_string();
+    let top = labels[0]["top_z"].as_f64().unwrap_or(10.0);
+    // The documented form, and a small negative coefficient in exponent form.
+    for plane in [format!("0,0,1,{}", -top), format!("-6e-05,0,1,{}", -top)] {
+        let out = layerguard(&[
+            "analyze",
+            &file,
+            "--layer-thickness",
+            "0.25",
+            "--plane",
+            &plane,
+            "--json",
+        ])?;
+        assert!(
+            out.status.success(),
+            "--plane {plane}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: Value = serde_json::from_slice(&out.stdout)?;
+        let d = v["plane"][3].as_f64().unwrap_or(f64::NAN);
+        assert!((d + top).abs() < 1e-6, "--plane {plane} not used: {v}");
+    }
+    for bad in ["0,0,1", "0,0,1,x", "0,0,1,inf"] {
+        let out = layerguard(&[
+            "analyze",
+            &file,
+            "--layer-thickness",
+            "0.25",
+            "--plane",
+            bad,
+        ])?;
+        assert_eq!(out.status.code(), Some(2), "--plane {bad} must be refused");
+    }
     Ok(())
 }
 

@@ -9,7 +9,7 @@
 //!    middle of its ripple). The plane is turned to face `+z`: above the layer is positive.
 //!    A fitted plane is checked against a substrate the segmentation left in the window
 //!    ([`top`]): then the top is the surface above it, and the lower one is dropped. Then it is
-//!    checked against the window's plateau ([`reference::settle_on_plateau`](crate::reference::settle_on_plateau)): one large
+//!    checked against the window's plateau ([`reference::settle_on_plateau`]): one large
 //!    defect of one sign (a trench along a thin wall, a pit over a third of a ring's top) pulls
 //!    and tilts a least-squares plane off the layer's top, and the plane holding the most
 //!    points within `±t/4` replaces it when no second level rivals it (a ripple's crests and

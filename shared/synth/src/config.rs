@@ -9,13 +9,16 @@
 //! ```toml
 //! seed = 7
 //! [part]
-//! shape = "block"            # block | wall | cylinder
+//! shape = "block"            # block | wall | cylinder | ring
 //! length = 40.0              # along the tracks
 //! width = 25.0               # across the tracks
 //! layers = 40
 //! layer_thickness = 0.25
+//! [tilt]                     # part and plate tilted in the workpiece frame (default level)
+//! about_x_deg = 1.5
 //! [[defects]]
-//! kind = "blob"              # blob | ridge | pit | trench | collapsed_edge | ripple
+//! kind = "blob"              # blob | flat_blob | ridge | pit | trench | collapsed_edge
+//!                            # | ripple | mixed
 //! u = 5.0
 //! v = -3.0
 //! length = 4.0
@@ -51,6 +54,10 @@ pub struct SceneConfig {
     /// Nuisances of the measurement that are not defects.
     #[serde(default)]
     pub nuisances: NuisanceConfig,
+    /// Tilt of the part and its substrate in the workpiece frame (a fixture or calibration
+    /// error). Default: none.
+    #[serde(default)]
+    pub tilt: TiltConfig,
     /// Surface defects on the top layer. Default: none.
     #[serde(default)]
     pub defects: Vec<DefectConfig>,
@@ -108,8 +115,10 @@ pub enum PartShape {
     Block,
     /// Thin wall: a block one to a few tracks wide (`width` in [1, 12] mm).
     Wall,
-    /// Cylinder of `radius`.
+    /// Cylinder (a disc) of `radius`.
     Cylinder,
+    /// Ring: an annulus of outer `radius` and `inner_radius`, built in circular tracks.
+    Ring,
 }
 
 impl PartShape {
@@ -119,6 +128,7 @@ impl PartShape {
             Self::Block => "block",
             Self::Wall => "wall",
             Self::Cylinder => "cylinder",
+            Self::Ring => "ring",
         }
     }
 }
@@ -134,8 +144,13 @@ pub struct PartConfig {
     /// Block and wall: size across the tracks, mm (block [2, 1000], default 25; wall [1, 12],
     /// default 5).
     pub width: Option<f64>,
-    /// Cylinder: radius, mm, in [2, 500]. Default 15.
+    /// Cylinder and ring: (outer) radius, mm, in [2, 500]. Default 15.
     pub radius: Option<f64>,
+    /// Ring: inner radius, mm, in [1, radius - 1]. Default `radius` - 4.
+    pub inner_radius: Option<f64>,
+    /// Block and wall: radius of the footprint's corners, mm, in [0, half the smaller side]
+    /// (half the width gives a wall round ends). Default 0.
+    pub corner_radius: Option<f64>,
     /// Centre of the footprint on the substrate, workpiece x, mm. Default 0.
     pub center_x: f64,
     /// Centre of the footprint on the substrate, workpiece y, mm. Default 0.
@@ -158,6 +173,8 @@ impl Default for PartConfig {
             length: None,
             width: None,
             radius: None,
+            inner_radius: None,
+            corner_radius: None,
             center_x: 0.0,
             center_y: 0.0,
             yaw_deg: 0.0,
@@ -198,6 +215,19 @@ impl Default for TopConfig {
     }
 }
 
+/// The tilt of the part and its substrate in the workpiece frame: the scene is built level
+/// in its own frame, then turned about workpiece x by `about_x_deg` and then about workpiece
+/// y by `about_y_deg`, about the centre of the part's nominal top (the plate's centre for a
+/// bare plate), so the part's centre keeps its place and its nominal height.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TiltConfig {
+    /// About workpiece x, degrees, in [-10, 10]. Default 0.
+    pub about_x_deg: f64,
+    /// About workpiece y, degrees, in [-10, 10]. Default 0.
+    pub about_y_deg: f64,
+}
+
 /// Measurement nuisances of the scene's surface (the sensor's own noise is
 /// [`LineScannerParams::noise_sigma`]); shadowing by the triangulation angle is always on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -218,7 +248,22 @@ pub struct NuisanceConfig {
     /// Displacement of streak points along the ray, mm, in [0, 20] (a spot draws its own
     /// value between half and all of it; three in four lie behind the surface). Default 3.
     pub streak_offset: f64,
+    /// Probability, in [0, 1], that a point next to a step edge of its profile (a depth jump
+    /// of more than [`MIXED_PIXEL_STEP`] to its neighbour, as at a wall's top edge) is a mixed
+    /// pixel: the spot straddled both surfaces, and the depth lies at a random place between
+    /// them. Default 0.
+    pub mixed_pixels: f64,
+    /// Probability, in [0, 1], that a profile loses a run of points (a dark or saturated
+    /// stretch of the line). Default 0.
+    pub dropout_probability: f64,
+    /// Longest such run, points, in [1, 1280] (each run draws its length from 1 to this).
+    /// Default 20.
+    pub dropout_length: u32,
 }
+
+/// Depth jump between neighbouring points of a profile, mm, above which both are next to a
+/// step edge and may be mixed pixels (see [`NuisanceConfig::mixed_pixels`]).
+pub const MIXED_PIXEL_STEP: f64 = 0.3;
 
 impl Default for NuisanceConfig {
     fn default() -> Self {
@@ -229,6 +274,9 @@ impl Default for NuisanceConfig {
             streak_width: 0.4,
             streak_probability: 0.5,
             streak_offset: 3.0,
+            mixed_pixels: 0.0,
+            dropout_probability: 0.0,
+            dropout_length: 20,
         }
     }
 }
@@ -255,6 +303,27 @@ pub enum DefectConfig {
         /// Peak height above the defect-free top, mm.
         height: f64,
     },
+    /// Bulge: a flat-topped blob, a plateau at `height` with a smooth flank (a puddle of
+    /// extra material, a lump of fused powder).
+    FlatBlob {
+        /// Centre along the tracks, mm.
+        u: f64,
+        /// Centre across the tracks, mm.
+        v: f64,
+        /// Diameter along its own axis, mm.
+        length: f64,
+        /// Diameter across its own axis, mm.
+        width: f64,
+        /// Its axis from the track direction, degrees. Default 0.
+        #[serde(default)]
+        angle_deg: f64,
+        /// Height of the plateau above the defect-free top, mm.
+        height: f64,
+        /// Share of each semi-axis taken by the flank, in [0.05, 1] (1: no plateau, the
+        /// blob's shape). Default 0.3.
+        #[serde(default = "default_flank")]
+        flank: f64,
+    },
     /// Bulge: a ridge of extra material along a track.
     Ridge {
         /// Centre along the tracks, mm.
@@ -267,6 +336,11 @@ pub enum DefectConfig {
         width: f64,
         /// Crest height above the defect-free top, mm.
         height: f64,
+        /// Follow the circle through `(u, v)` about the part's centre (a ring's circular
+        /// track) instead of the straight track: `length` is then the arc length. Default
+        /// false.
+        #[serde(default)]
+        arc: bool,
     },
     /// Dent: an elliptical pit.
     Pit {
@@ -296,6 +370,10 @@ pub enum DefectConfig {
         width: f64,
         /// Depth below the defect-free top, mm.
         depth: f64,
+        /// Follow the circle through `(u, v)` about the part's centre, as for a ridge.
+        /// Default false.
+        #[serde(default)]
+        arc: bool,
     },
     /// Dent: a collapsed stretch of the top's border (deeper and wider than the roll-off).
     CollapsedEdge {
@@ -307,16 +385,20 @@ pub enum DefectConfig {
         width: f64,
         /// Depth below the defect-free top, mm.
         depth: f64,
+        /// On a ring: the inner rim instead of the outer one. Default false.
+        #[serde(default)]
+        inner: bool,
     },
-    /// Wavy: ripples along the tracks, crests and troughs together.
+    /// Wavy: ripples, crests and troughs together; the waves run along the tracks unless
+    /// `angle_deg` turns them.
     Ripple {
         /// Centre along the tracks, mm.
         u: f64,
         /// Centre across the tracks, mm.
         v: f64,
-        /// Size of the rippled region along the tracks, mm.
+        /// Size of the rippled region along the waves' direction of travel, mm.
         length: f64,
-        /// Size of the rippled region across the tracks, mm.
+        /// Size of the rippled region across it, mm.
         width: f64,
         /// Distance between crests, mm.
         wavelength: f64,
@@ -325,7 +407,50 @@ pub enum DefectConfig {
         /// Phase of the wave at the region's centre, degrees. Default 0.
         #[serde(default)]
         phase_deg: f64,
+        /// Direction the waves travel, from the track direction, degrees (0: crests across
+        /// the tracks; 90: crests along them). Default 0.
+        #[serde(default)]
+        angle_deg: f64,
+        /// The waves travel round the circle through `(u, v)` about the part's centre (along
+        /// a ring's circular track; `length` is then the arc length and `angle_deg` must be
+        /// 0). Default false.
+        #[serde(default)]
+        arc: bool,
     },
+    /// Wavy: a bulge next to a dent (material pushed aside: a blob beside a pit, or beside a
+    /// trench-like elongated dent). Both are elliptical bumps whose supports do not overlap.
+    Mixed {
+        /// Midpoint between the two centres along the tracks, mm.
+        u: f64,
+        /// Midpoint between the two centres across the tracks, mm.
+        v: f64,
+        /// Direction from the dent's centre to the bulge's, from the track direction,
+        /// degrees.
+        angle_deg: f64,
+        /// Distance between the two centres, mm: at least the sum of their extents along
+        /// that direction.
+        separation: f64,
+        /// The bulge's diameter along the pair's direction, mm.
+        bulge_length: f64,
+        /// The bulge's diameter across it, mm.
+        bulge_width: f64,
+        /// The bulge's peak height, mm.
+        height: f64,
+        /// The dent's diameter along its own axis, mm.
+        dent_length: f64,
+        /// The dent's diameter across its own axis, mm.
+        dent_width: f64,
+        /// The dent's axis from the pair's direction, degrees (90: a trench across the
+        /// pair). Default 0.
+        #[serde(default)]
+        dent_angle_deg: f64,
+        /// The dent's depth, mm.
+        depth: f64,
+    },
+}
+
+fn default_flank() -> f64 {
+    0.3
 }
 
 #[cfg(test)]
@@ -374,7 +499,8 @@ mod tests {
                     angle_deg: 90.0,
                     length: 8.0,
                     width: 3.0,
-                    depth: 0.6
+                    depth: 0.6,
+                    inner: false,
                 },
                 DefectConfig::Pit {
                     u: 1.0,

@@ -16,10 +16,11 @@
 //! found to confirm them). The 40 mm camera baseline (a triangulation angle of about 23° at
 //! mid range) is an assumption, not a datasheet value.
 //!
-//! How a ray is cast. The top is a height field whose slope is bounded (scene
-//! [`Scene::slope_bound`]), and the part and the plate are convex prisms:
-//! 1. the ray is clipped to the part's footprint and to the plate (slabs, or a quadratic for
-//!    a cylinder);
+//! How a ray is cast, in the scene frame (a tilted scene turns the sensor's pose into it).
+//! The top is a height field whose slope is bounded (scene [`Scene::slope_bound`]), and the
+//! part and the plate are prisms, convex but for a ring's hole:
+//! 1. the ray is clipped to the part's footprint and to the plate (slabs, corner arcs, or a
+//!    quadratic for a cylinder; a ring's hole splits the span in two, taken in turn);
 //! 2. on the plate the hit is a plane intersection; entering a prism below its top is a wall;
 //! 3. on the top, `z = top + deviation(x(μ), y(μ))` is solved by fixed-point iteration from
 //!    the nominal plane: a contraction, with a unique root, whenever slope x tan(ray tilt) <
@@ -30,16 +31,19 @@
 //!    the part below the top — one deviation evaluation; a sampled march again covers the
 //!    steep cases.
 //!
-//! Then the nuisances: streak displacement, outliers, Gaussian noise along the ray, and the
-//! measuring-range check after noise.
+//! Then the nuisances of each point: streak displacement, outliers, Gaussian noise along the
+//! ray, and the measuring-range check after noise; and of the whole profile: mixed pixels at
+//! step edges (a point beside a depth jump of more than [`MIXED_PIXEL_STEP`] takes a depth
+//! between its own and its neighbour's, along its own ray) and runs of missing points.
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use crate::defect::Footprint;
+use crate::config::MIXED_PIXEL_STEP;
 use crate::error::{SynthError, check_range};
+use crate::footprint::slab;
 use crate::scene::{Part, Scene};
 
 /// Fixed-point iterations before the caster falls back to marching.
@@ -144,7 +148,8 @@ impl LineScannerParams {
 }
 
 /// One profile: per point, across the line, `(x, z)` in the sensor frame (mm) or `None` for
-/// no reflection (the ray missed, the camera was shadowed, or the depth left the range).
+/// no reflection (the ray missed, the camera was shadowed, the depth left the range, or the
+/// point dropped out).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Profile {
     /// The points, in the order of the sensor's columns (x increasing).
@@ -257,11 +262,64 @@ impl LineScanner {
             });
             out.points.push(point);
         }
+        if scene.mixed_pixels > 0.0 {
+            self.mix_edges(scene.mixed_pixels, out, rng);
+        }
+        if scene.dropout_probability > 0.0 && rng.gen_bool(scene.dropout_probability) {
+            let n = out.points.len();
+            let len = rng.gen_range(1..=scene.dropout_length as usize).min(n);
+            let start = rng.gen_range(0..=n - len);
+            out.points[start..start + len].fill(None);
+        }
     }
 
-    /// The sensor's frame at `pose` (`T_S^W`), in the workpiece frame and in the part's
-    /// own frame: what every ray of one profile is cast from.
+    /// Mixed pixels: each point beside a step edge (a depth jump of more than
+    /// [`MIXED_PIXEL_STEP`] to its valid neighbour) is, with `probability`, moved along its own
+    /// ray to a random depth between its own and the neighbour's (the spot straddled both
+    /// surfaces). Decided from the depths before any point moves.
+    fn mix_edges<R: Rng + ?Sized>(&self, probability: f64, out: &mut Profile, rng: &mut R) {
+        let depth = |p: Option<(f64, f64)>| p.map(|(_, z)| z);
+        let n = out.points.len();
+        let original: Vec<Option<f64>> = out.points.iter().map(|&p| depth(p)).collect();
+        for i in 0..n {
+            let Some(own) = original[i] else {
+                continue;
+            };
+            // The neighbour across the larger jump, if any jump is a step.
+            let jump = |j: Option<usize>| {
+                j.and_then(|j| original.get(j).copied().flatten())
+                    .filter(|z| (z - own).abs() > MIXED_PIXEL_STEP)
+            };
+            let other = match (jump(i.checked_sub(1)), jump(Some(i + 1))) {
+                (Some(a), Some(b)) => Some(if (a - own).abs() >= (b - own).abs() {
+                    a
+                } else {
+                    b
+                }),
+                (a, b) => a.or(b),
+            };
+            if let Some(other) = other
+                && rng.gen_bool(probability)
+            {
+                let z = own + rng.gen_range(0.0..1.0) * (other - own);
+                out.points[i] = Some((self.slopes[i] * (z - self.z_apex), z));
+            }
+        }
+    }
+
+    /// The sensor's frame at `pose` (`T_S^W`), in the scene frame (the workpiece frame
+    /// unless the scene is tilted) and in the part's own frame: what every ray of one profile
+    /// is cast from.
     fn frame(&self, scene: &Scene, pose: &Isometry3<f64>) -> Frame {
+        // Everything below is in the scene frame (the workpiece frame unless tilted).
+        let tilted;
+        let pose = match &scene.tilt {
+            Some(t) => {
+                tilted = t.to_scene * pose;
+                &tilted
+            }
+            None => pose,
+        };
         let apex_w = pose * Point3::new(0.0, 0.0, self.z_apex);
         let ex_w = pose.rotation * Vector3::x();
         let ez_w = pose.rotation * Vector3::z();
@@ -336,8 +394,9 @@ impl LineScanner {
         let mut best = None;
         if let Some(part) = &scene.part {
             let (a, d) = (f.apex_l, f.ez_l + s * f.ex_l);
-            if let Some((m0, m1)) = footprint_interval(&part.footprint, a.x, a.y, d.x, d.y, lo, hi)
-            {
+            // A ring's hole splits the span: the ray may pass over the first part of the wall
+            // and meet the second.
+            for &(m0, m1) in part.footprint.spans(a.x, a.y, d.x, d.y, lo, hi).as_slice() {
                 let p0 = a + m0 * d;
                 let top = part.geometry.top_z;
                 // Most rays enter far above the top: no need to evaluate it there.
@@ -352,8 +411,10 @@ impl LineScanner {
                     if p0.z >= 0.0 {
                         best = Some((m0, Surface::Wall));
                     }
+                    break;
                 } else if let Some(m) = solve_top(part, &a, &d, m0, m1) {
                     best = Some((m, Surface::Top));
+                    break;
                 }
             }
         }
@@ -403,16 +464,21 @@ impl LineScanner {
                     }
                 }
                 Surface::Wall | Surface::Plate | Surface::PlateSide => {
-                    if let Some((s0, s1)) =
-                        footprint_interval(&part.footprint, p.x, p.y, seg.x, seg.y, 0.0, 1.0)
-                        && s1 - s0 > 1e-9
-                    {
+                    let spans = part.footprint.spans(p.x, p.y, seg.x, seg.y, 0.0, 1.0);
+                    for &(s0, s1) in spans.as_slice() {
+                        if s1 - s0 <= 1e-9 {
+                            continue;
+                        }
                         let q = p + s0 * seg;
-                        if q.z < part.geometry.top_z + part.deviation(q.x, q.y)
-                            || (steep && shadowed(part, &p, &seg, s0))
-                        {
+                        if q.z < part.geometry.top_z + part.deviation(q.x, q.y) {
                             return false;
                         }
+                    }
+                    if steep
+                        && let Some((s0, _)) = spans.first()
+                        && shadowed(part, &p, &seg, s0)
+                    {
+                        return false;
                     }
                 }
             }
@@ -430,54 +496,6 @@ impl LineScanner {
             }
         }
         true
-    }
-}
-
-/// μ-interval where `a + μ d` lies in `[-h, h]`, clipped to `[lo, hi]`.
-#[inline]
-fn slab(a: f64, d: f64, h: f64, lo: f64, hi: f64) -> Option<(f64, f64)> {
-    if d == 0.0 {
-        return (a.abs() <= h).then_some((lo, hi));
-    }
-    let inv = 1.0 / d;
-    let (t0, t1) = ((-h - a) * inv, (h - a) * inv);
-    let (t0, t1) = if t0 < t1 { (t0, t1) } else { (t1, t0) };
-    let (lo, hi) = (lo.max(t0), hi.min(t1));
-    (lo <= hi).then_some((lo, hi))
-}
-
-/// μ-interval where the 2-D line `(au, av) + μ (du, dv)` is on the footprint, within
-/// `[lo, hi]`.
-#[inline]
-fn footprint_interval(
-    fp: &Footprint,
-    au: f64,
-    av: f64,
-    du: f64,
-    dv: f64,
-    lo: f64,
-    hi: f64,
-) -> Option<(f64, f64)> {
-    match *fp {
-        Footprint::Rect { hu, hv } => {
-            slab(au, du, hu, lo, hi).and_then(|(l, h)| slab(av, dv, hv, l, h))
-        }
-        Footprint::Disk { r } => {
-            let qa = du * du + dv * dv;
-            let qb = au * du + av * dv;
-            let qc = au * au + av * av - r * r;
-            if qa == 0.0 {
-                return (qc <= 0.0).then_some((lo, hi));
-            }
-            let disc = qb * qb - qa * qc;
-            if disc.is_nan() || disc < 0.0 {
-                return None;
-            }
-            let root = disc.sqrt();
-            let (t0, t1) = ((-qb - root) / qa, (-qb + root) / qa);
-            let (lo, hi) = (lo.max(t0), hi.min(t1));
-            (lo <= hi).then_some((lo, hi))
-        }
     }
 }
 
@@ -561,27 +579,31 @@ fn march_top(part: &Part, a: &Point3<f64>, d: &Vector3<f64>, m0: f64, m1: f64) -
 /// check for surfaces steeper than the camera ray.
 fn shadowed(part: &Part, p: &Point3<f64>, seg: &Vector3<f64>, s0: f64) -> bool {
     let top = part.geometry.top_z;
-    let Some((_, s1)) = footprint_interval(&part.footprint, p.x, p.y, seg.x, seg.y, s0, 1.0) else {
-        return false;
-    };
     // Above the highest possible top the segment is clear for good (it climbs).
     let s_clear = if seg.z > 0.0 {
-        ((top + part.dev_max - p.z) / seg.z).min(s1)
+        (top + part.dev_max - p.z) / seg.z
     } else {
-        s1
+        1.0
     };
     let step = MARCH_STEP
         / (seg.x * seg.x + seg.y * seg.y)
             .sqrt()
             .max(seg.z.abs())
             .max(1e-12);
-    let mut s = s0 + step;
-    while s <= s_clear {
-        let q = p + s * seg;
-        if q.z < top + part.deviation(q.x, q.y) - 1e-9 {
-            return true;
+    for &(a, b) in part
+        .footprint
+        .spans(p.x, p.y, seg.x, seg.y, s0, 1.0)
+        .as_slice()
+    {
+        let end = b.min(s_clear);
+        let mut s = a.max(s0 + step);
+        while s <= end {
+            let q = p + s * seg;
+            if q.z < top + part.deviation(q.x, q.y) - 1e-9 {
+                return true;
+            }
+            s += step;
         }
-        s += step;
     }
     false
 }

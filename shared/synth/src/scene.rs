@@ -1,21 +1,27 @@
 //! The scene: substrate, part, top texture, defects and reflection streaks, compiled from a
 //! [`SceneConfig`] into a height field that is cheap to evaluate.
 //!
-//! The surface over a workpiece point `(x, y)` is: over the part's footprint, the part's top
-//! `layers x layer_thickness + deviation(u, v)`; over the rest of the plate, the substrate's
-//! top `z = 0`; beyond the plate, nothing. The deviation of the top sums the track
-//! scallops (one parabolic arc per track, mean zero), bilinear value-noise roughness, the
-//! roll-off along the border, and the defects, each culled by its bounding box. Walls are
-//! vertical. Everything is deterministic for the config's seed.
+//! The surface over a point `(x, y)` of the scene frame is: over the part's footprint, the
+//! part's top `layers x layer_thickness + deviation(u, v)`; over the rest of the plate (and
+//! a ring's hole), the substrate's top `z = 0`; beyond the plate, nothing. The deviation of
+//! the top sums the track scallops (one parabolic arc per track, mean zero; the tracks of a
+//! ring are circles), bilinear value-noise roughness, the roll-off along the border, and the
+//! defects, each culled by its bounding box. Walls are vertical. Everything is deterministic
+//! for the config's seed.
+//!
+//! The scene frame is the workpiece frame turned by the scene's tilt
+//! ([`Scene::scene_to_workpiece`]); the height field and its queries live in the scene frame,
+//! the ground truth and [`Scene::reference_plane`] in the workpiece frame.
 
-use nalgebra::{Point2, Point3, Vector2};
+use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{PartConfig, PartShape, SceneConfig, TopConfig};
-use crate::defect::{Defect, DefectTruth, Footprint};
+use crate::config::{PartConfig, PartShape, SceneConfig, TiltConfig, TopConfig};
+use crate::defect::{Defect, DefectTruth};
 use crate::error::{SynthError, check_finite, check_range};
+use crate::footprint::Footprint;
 
 /// Most cells a roughness grid may have (16 MB of `f32`).
 const MAX_ROUGHNESS_CELLS: usize = 4_000_000;
@@ -28,7 +34,19 @@ pub struct Scene {
     pub(crate) part: Option<Part>,
     pub(crate) streaks: Vec<Streak>,
     pub(crate) outlier_fraction: f64,
+    pub(crate) mixed_pixels: f64,
+    pub(crate) dropout_probability: f64,
+    pub(crate) dropout_length: u32,
+    /// The scene frame's pose, when the scene is tilted.
+    pub(crate) tilt: Option<Tilt>,
     truth: Vec<DefectTruth>,
+}
+
+/// The pose of a tilted scene's frame: `T_F^W` and its inverse.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Tilt {
+    pub(crate) to_workpiece: Isometry3<f64>,
+    pub(crate) to_scene: Isometry3<f64>,
 }
 
 /// The plate, centred on the workpiece origin, top face at z = 0.
@@ -55,10 +73,17 @@ pub struct PartGeometry {
     pub centre: Point2<f64>,
     /// Direction of the tracks (part u axis) from workpiece x, radians.
     pub yaw: f64,
-    /// Size along the tracks, mm (a cylinder's diameter).
+    /// Size along the tracks, mm (a cylinder's or ring's outer diameter).
     pub length: f64,
-    /// Size across the tracks, mm (a cylinder's diameter).
+    /// Size across the tracks, mm (a cylinder's or ring's outer diameter).
     pub width: f64,
+    /// Block and wall: radius of the footprint's corners, mm (0: square corners; absent in
+    /// labels written before it existed).
+    #[serde(default)]
+    pub corner_radius: f64,
+    /// Ring: radius of its hole, mm (0 for the other shapes).
+    #[serde(default)]
+    pub inner_radius: f64,
     /// Number of layers.
     pub layers: u32,
     /// Layer thickness, mm.
@@ -89,11 +114,26 @@ impl PartGeometry {
     }
 
     /// `v` of each track's centre line, in order: the tracks fill the width at the pitch and
-    /// are centred on the part.
+    /// are centred on the part. (A ring's tracks are circles, [`PartGeometry::track_radii`];
+    /// these straight lines over its outer diameter are what a raster scan follows.)
     pub fn track_centres(&self) -> Vec<f64> {
         let n = ((self.width / self.track_pitch).round() as usize).max(1);
         (0..n)
             .map(|k| (k as f64 - (n as f64 - 1.0) / 2.0) * self.track_pitch)
+            .collect()
+    }
+
+    /// A ring's circular tracks: their radii, in order, filling its wall at the pitch and
+    /// centred on it (empty for the other shapes).
+    pub fn track_radii(&self) -> Vec<f64> {
+        if self.shape != PartShape::Ring {
+            return Vec::new();
+        }
+        let (r_in, r_out) = (self.inner_radius, self.length / 2.0);
+        let n = (((r_out - r_in) / self.track_pitch).round() as usize).max(1);
+        let mid = (r_in + r_out) / 2.0;
+        (0..n)
+            .map(|k| mid + (k as f64 - (n as f64 - 1.0) / 2.0) * self.track_pitch)
             .collect()
     }
 
@@ -107,9 +147,14 @@ impl PartGeometry {
             PartShape::Block | PartShape::Wall => Footprint::Rect {
                 hu: self.length / 2.0,
                 hv: self.width / 2.0,
+                rc: self.corner_radius,
             },
             PartShape::Cylinder => Footprint::Disk {
                 r: self.length / 2.0,
+            },
+            PartShape::Ring => Footprint::Annulus {
+                r_in: self.inner_radius,
+                r_out: self.length / 2.0,
             },
         }
     }
@@ -204,8 +249,11 @@ pub(crate) struct Part {
     pub(crate) footprint: Footprint,
     cos: f64,
     sin: f64,
-    /// `v` where a scallop period starts (half a pitch before the first track's crest).
+    /// `v` (or, for circular tracks, the radius) where a scallop period starts (half a pitch
+    /// before the first track's crest).
     v_ref: f64,
+    /// The tracks are circles about the centre (a ring).
+    radial: bool,
     inv_pitch: f64,
     scallop_pv: f64,
     roughness: Roughness,
@@ -236,8 +284,13 @@ impl Part {
     /// Deviation of the top from its nominal height at `(u, v)`.
     #[inline]
     pub(crate) fn deviation(&self, u: f64, v: f64) -> f64 {
+        let across = if self.radial {
+            (u * u + v * v).sqrt()
+        } else {
+            v
+        };
         // The fractional part without `floor` (a libm call on baseline x86-64).
-        let x = (v - self.v_ref) * self.inv_pitch;
+        let x = (across - self.v_ref) * self.inv_pitch;
         let fraction = x - (x as i64) as f64;
         let f = if fraction < 0.0 {
             fraction + 0.5
@@ -321,6 +374,19 @@ impl Scene {
             1.0,
         )?;
         check_range("nuisances.streak_offset", n.streak_offset, 0.0, 20.0)?;
+        check_range("nuisances.mixed_pixels", n.mixed_pixels, 0.0, 1.0)?;
+        check_range(
+            "nuisances.dropout_probability",
+            n.dropout_probability,
+            0.0,
+            1.0,
+        )?;
+        if !(1..=1280).contains(&n.dropout_length) {
+            return Err(SynthError::invalid(
+                "nuisances.dropout_length",
+                format!("{} is outside [1, 1280]", n.dropout_length),
+            ));
+        }
 
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         let part = match &config.part {
@@ -351,17 +417,52 @@ impl Scene {
                 )
             })
             .collect();
-        let truth = part.as_ref().map(truth_of).unwrap_or_default();
+        let tilt = compile_tilt(&config.tilt, part.as_ref())?;
+        let truth = part
+            .as_ref()
+            .map(|p| truth_of(p, tilt.map(|t| t.to_workpiece)))
+            .unwrap_or_default();
         Ok(Self {
             substrate,
             part,
             streaks,
             outlier_fraction: n.outlier_fraction,
+            mixed_pixels: n.mixed_pixels,
+            dropout_probability: n.dropout_probability,
+            dropout_length: n.dropout_length,
+            tilt,
             truth,
         })
     }
 
-    /// Height of the noise-free surface over workpiece point `p`, or `None` beyond the plate.
+    /// `T_F^W`: the pose of the scene frame in the workpiece frame (the identity unless the
+    /// scene is tilted).
+    pub fn scene_to_workpiece(&self) -> Isometry3<f64> {
+        self.tilt
+            .map_or_else(Isometry3::identity, |t| t.to_workpiece)
+    }
+
+    /// A workpiece point in the scene frame, where [`Scene::surface_height`] and
+    /// [`Scene::defect_deviation`] take their points.
+    pub fn to_scene_frame(&self, p: &Point3<f64>) -> Point3<f64> {
+        self.tilt.map_or(*p, |t| t.to_scene * p)
+    }
+
+    /// The plane of the nominal top in the workpiece frame, `[a, b, c, d]` with
+    /// `a x + b y + c z + d = 0`, `(a, b, c)` the unit normal pointing up: `[0, 0, 1,
+    /// -top_z]` unless the scene is tilted. It passes through the centre of the part's top
+    /// at `top_z`.
+    pub fn reference_plane(&self) -> [f64; 4] {
+        let n = self.scene_to_workpiece().rotation * Vector3::z();
+        let centre = self.part.as_ref().map_or_else(Point3::origin, |p| {
+            Point3::new(p.geometry.centre.x, p.geometry.centre.y, p.geometry.top_z)
+        });
+        let p = self.scene_to_workpiece() * centre;
+        [n.x, n.y, n.z, -(n.x * p.x + n.y * p.y + n.z * p.z)]
+    }
+
+    /// Height of the noise-free surface over point `p` of the scene frame (the workpiece frame
+    /// unless the scene is tilted), or `None` beyond the plate.
     pub fn surface_height(&self, p: &Point2<f64>) -> Option<f64> {
         if let Some(part) = &self.part {
             let (u, v) = part.to_local(p.x, p.y);
@@ -372,7 +473,8 @@ impl Scene {
         self.substrate.contains(p.x, p.y).then_some(0.0)
     }
 
-    /// Sum of the defects' height offsets at workpiece point `p` (0 off every defect).
+    /// Sum of the defects' height offsets at point `p` of the scene frame (0 off every
+    /// defect).
     pub fn defect_deviation(&self, p: &Point2<f64>) -> f64 {
         self.part.as_ref().map_or(0.0, |part| {
             let (u, v) = part.to_local(p.x, p.y);
@@ -380,17 +482,31 @@ impl Scene {
         })
     }
 
+    /// Height offset of defect `index` (config order) at point `p` of the scene frame (0 off
+    /// it, or if there is no such defect).
+    pub fn defect_deviation_of(&self, index: usize, p: &Point2<f64>) -> f64 {
+        self.part
+            .as_ref()
+            .and_then(|part| {
+                let d = part.defects.get(index)?;
+                let (u, v) = part.to_local(p.x, p.y);
+                Some(d.eval(u, v))
+            })
+            .unwrap_or(0.0)
+    }
+
     /// The part, if the scene has one.
     pub fn part(&self) -> Option<&PartGeometry> {
         self.part.as_ref().map(|p| &p.geometry)
     }
 
-    /// Nominal height of the top surface (the part's top, or the plate's for a bare plate).
+    /// Nominal height of the top surface in the scene frame (the part's top, or the plate's
+    /// for a bare plate).
     pub fn nominal_top_z(&self) -> f64 {
         self.part.as_ref().map_or(0.0, |p| p.geometry.top_z)
     }
 
-    /// Ground truth of every defect, in config order.
+    /// Ground truth of every defect, in config order, in the workpiece frame.
     pub fn ground_truth(&self) -> &[DefectTruth] {
         &self.truth
     }
@@ -422,10 +538,15 @@ fn compile_part(
             format!("a {} has no {name}", p.shape.name()),
         )
     };
+    let mut corner_radius = 0.0;
+    let mut inner_radius = 0.0;
     let (length, width) = match p.shape {
         PartShape::Block | PartShape::Wall => {
             if p.radius.is_some() {
                 return Err(refuse("radius"));
+            }
+            if p.inner_radius.is_some() {
+                return Err(refuse("inner_radius"));
             }
             let length = p.length.unwrap_or(40.0);
             let default_width = if p.shape == PartShape::Wall {
@@ -440,17 +561,33 @@ fn compile_part(
             } else {
                 check_range("part.width", width, 2.0, 1000.0)?;
             }
+            corner_radius = p.corner_radius.unwrap_or(0.0);
+            check_range(
+                "part.corner_radius",
+                corner_radius,
+                0.0,
+                length.min(width) / 2.0,
+            )?;
             (length, width)
         }
-        PartShape::Cylinder => {
+        PartShape::Cylinder | PartShape::Ring => {
             if p.length.is_some() {
                 return Err(refuse("length"));
             }
             if p.width.is_some() {
                 return Err(refuse("width"));
             }
+            if p.corner_radius.is_some() {
+                return Err(refuse("corner_radius"));
+            }
             let r = p.radius.unwrap_or(15.0);
             check_range("part.radius", r, 2.0, 500.0)?;
+            if p.shape == PartShape::Ring {
+                inner_radius = p.inner_radius.unwrap_or(r - 4.0);
+                check_range("part.inner_radius", inner_radius, 1.0, r - 1.0)?;
+            } else if p.inner_radius.is_some() {
+                return Err(refuse("inner_radius"));
+            }
             (2.0 * r, 2.0 * r)
         }
     };
@@ -477,6 +614,8 @@ fn compile_part(
         yaw: p.yaw_deg.to_radians(),
         length,
         width,
+        corner_radius,
+        inner_radius,
         layers: p.layers,
         layer_thickness: p.layer_thickness,
         top_z: f64::from(p.layers) * p.layer_thickness,
@@ -491,7 +630,7 @@ fn compile_part(
             geometry.to_workpiece(hu, -hv),
             geometry.to_workpiece(hu, hv),
         ],
-        Footprint::Disk { r } => {
+        Footprint::Disk { r } | Footprint::Annulus { r_out: r, .. } => {
             let c = geometry.centre;
             vec![Point2::new(c.x - r, c.y - r), Point2::new(c.x + r, c.y + r)]
         }
@@ -508,7 +647,12 @@ fn compile_part(
         .enumerate()
         .map(|(i, d)| Defect::new(i, d, &footprint))
         .collect::<Result<Vec<_>, _>>()?;
-    let first_track = geometry.track_centres().first().copied().unwrap_or(0.0);
+    let radial = p.shape == PartShape::Ring;
+    let first_track = if radial {
+        geometry.track_radii().first().copied().unwrap_or(0.0)
+    } else {
+        geometry.track_centres().first().copied().unwrap_or(0.0)
+    };
     let scallop_pv = top.scallop_height;
     let rolloff_slope = if top.rolloff_width > 0.0 {
         2.0 * top.rolloff_depth / top.rolloff_width
@@ -544,6 +688,7 @@ fn compile_part(
         cos,
         sin,
         v_ref: first_track - p.track_pitch / 2.0,
+        radial,
         inv_pitch: 1.0 / p.track_pitch,
         scallop_pv,
         roughness,
@@ -568,8 +713,12 @@ fn place_streak(
         Some(part) => {
             let g = &part.geometry;
             let (hu, hv) = (g.length / 2.0, g.width / 2.0);
-            // Rejection sampling on the footprint; the square's centre always qualifies.
-            let (mut u, mut v) = (0.0, 0.0);
+            // Rejection sampling on the footprint; the centre (a ring's wall at +u) always
+            // qualifies.
+            let (mut u, mut v) = match part.footprint {
+                Footprint::Annulus { r_in, r_out } => ((r_in + r_out) / 2.0, 0.0),
+                _ => (0.0, 0.0),
+            };
             for _ in 0..64 {
                 let (cu, cv) = (rng.gen_range(-hu..=hu), rng.gen_range(-hv..=hv));
                 if part.footprint.contains(cu, cv) {
@@ -604,23 +753,60 @@ fn place_streak(
     }
 }
 
-fn truth_of(part: &Part) -> Vec<DefectTruth> {
+/// `T_F^W` and its inverse: the turn about the centre of the part's nominal top.
+fn compile_tilt(tilt: &TiltConfig, part: Option<&Part>) -> Result<Option<Tilt>, SynthError> {
+    check_range("tilt.about_x_deg", tilt.about_x_deg, -10.0, 10.0)?;
+    check_range("tilt.about_y_deg", tilt.about_y_deg, -10.0, 10.0)?;
+    if tilt.about_x_deg == 0.0 && tilt.about_y_deg == 0.0 {
+        return Ok(None);
+    }
+    let rotation =
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), tilt.about_y_deg.to_radians())
+            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt.about_x_deg.to_radians());
+    let pivot = part.map_or_else(Vector3::zeros, |p| {
+        Vector3::new(p.geometry.centre.x, p.geometry.centre.y, p.geometry.top_z)
+    });
+    let to_workpiece = Translation3::from(pivot)
+        * Isometry3::from_parts(Translation3::identity(), rotation)
+        * Translation3::from(-pivot);
+    Ok(Some(Tilt {
+        to_workpiece,
+        to_scene: to_workpiece.inverse(),
+    }))
+}
+
+fn truth_of(part: &Part, tilt: Option<Isometry3<f64>>) -> Vec<DefectTruth> {
     let g = &part.geometry;
+    let tf = |p: Point3<f64>| tilt.map_or(p, |t| t * p);
     let on_top = |(u, v): (f64, f64)| {
         let p = g.to_workpiece(u, v);
-        Point3::new(p.x, p.y, g.top_z + part.deviation(u, v))
+        tf(Point3::new(p.x, p.y, g.top_z + part.deviation(u, v)))
     };
     part.defects
         .iter()
         .map(|d| {
-            let corners = [
-                g.to_workpiece(d.umin, d.vmin),
-                g.to_workpiece(d.umin, d.vmax),
-                g.to_workpiece(d.umax, d.vmin),
-                g.to_workpiece(d.umax, d.vmax),
-            ];
-            let fold = |f: fn(f64, f64) -> f64, axis: fn(&Point2<f64>) -> f64| {
+            let corners: Vec<Point3<f64>> = [
+                (d.umin, d.vmin),
+                (d.umin, d.vmax),
+                (d.umax, d.vmin),
+                (d.umax, d.vmax),
+            ]
+            .iter()
+            .flat_map(|&(u, v)| {
+                let p = g.to_workpiece(u, v);
+                [g.top_z + d.min_dev, g.top_z + d.max_dev].map(|z| tf(Point3::new(p.x, p.y, z)))
+            })
+            .collect();
+            let fold = |f: fn(f64, f64) -> f64, axis: fn(&Point3<f64>) -> f64| {
                 corners.iter().map(axis).reduce(f).unwrap_or(0.0)
+            };
+            let axis_angle = match tilt {
+                Some(t) => {
+                    let (s, c) = (g.yaw + d.axis).sin_cos();
+                    let a = t.rotation * Vector3::new(c, s, 0.0);
+                    a.y.atan2(a.x)
+                }
+                None => g.yaw + d.axis,
             };
             let peak_deviation = if d.max_dev >= -d.min_dev {
                 d.max_dev
@@ -633,16 +819,16 @@ fn truth_of(part: &Part) -> Vec<DefectTruth> {
                 peak: on_top(d.peak),
                 length: d.length,
                 width: d.width,
-                axis_angle: g.yaw + d.axis,
+                axis_angle,
                 bbox_min: Point3::new(
                     fold(f64::min, |p| p.x),
                     fold(f64::min, |p| p.y),
-                    g.top_z + d.min_dev,
+                    fold(f64::min, |p| p.z),
                 ),
                 bbox_max: Point3::new(
                     fold(f64::max, |p| p.x),
                     fold(f64::max, |p| p.y),
-                    g.top_z + d.max_dev,
+                    fold(f64::max, |p| p.z),
                 ),
                 peak_deviation,
                 max_deviation: d.max_dev,
@@ -760,6 +946,116 @@ mod tests {
         assert!((t.peak.z - g.top_z - 0.7).abs() <= scene.texture_bound());
         assert!(t.bbox_min.x < expected.x && expected.x < t.bbox_max.x);
         assert_eq!(t.bbox_max.z, g.top_z + 0.7);
+    }
+
+    #[test]
+    fn a_ring_has_circular_tracks_and_a_hole_onto_the_plate() {
+        let config = SceneConfig {
+            part: Some(PartConfig {
+                shape: PartShape::Ring,
+                radius: Some(14.0),
+                inner_radius: Some(9.0),
+                track_pitch: 2.5,
+                center_x: 3.0,
+                ..PartConfig::default()
+            }),
+            top: TopConfig {
+                roughness: 0.0,
+                rolloff_width: 0.0,
+                ..TopConfig::default()
+            },
+            ..SceneConfig::default()
+        };
+        let scene = Scene::new(&config).expect("scene");
+        let g = *scene.part().expect("part");
+        assert_eq!((g.length, g.inner_radius), (28.0, 9.0));
+        assert_eq!(g.track_radii(), vec![10.25, 12.75]);
+        // The same height all round a track: crests on the track circles, valleys between.
+        for a in [0.0_f64, 1.0, 2.5, 4.0] {
+            let at = |r: f64| {
+                scene
+                    .surface_height(&g.to_workpiece(r * a.cos(), r * a.sin()))
+                    .expect("on the plate")
+                    - g.top_z
+            };
+            assert!((at(10.25) - 0.01).abs() < 1e-12 && (at(12.75) - 0.01).abs() < 1e-12);
+            assert!((at(11.5) + 0.02).abs() < 1e-9);
+            // The hole and the outside are the plate.
+            assert_eq!(at(8.9), -g.top_z);
+            assert_eq!(at(14.1), -g.top_z);
+        }
+        // A defect must stay on the ring's wall.
+        let over_hole = SceneConfig {
+            defects: vec![crate::config::DefectConfig::Blob {
+                u: 0.0,
+                v: 0.0,
+                length: 6.0,
+                width: 6.0,
+                angle_deg: 0.0,
+                height: 0.5,
+            }],
+            ..config
+        };
+        assert!(Scene::new(&over_hole).is_err());
+    }
+
+    #[test]
+    fn rounded_corners_drop_to_the_plate_and_tilt_keeps_the_truth_on_the_surface() {
+        let part = PartConfig {
+            corner_radius: Some(6.0),
+            ..PartConfig::default()
+        };
+        let config = SceneConfig {
+            part: Some(part),
+            defects: vec![crate::config::DefectConfig::FlatBlob {
+                u: 4.0,
+                v: 3.0,
+                length: 8.0,
+                width: 6.0,
+                angle_deg: 10.0,
+                height: 0.5,
+                flank: 0.5,
+            }],
+            ..SceneConfig::default()
+        };
+        let scene = Scene::new(&config).expect("scene");
+        let g = *scene.part().expect("part");
+        // 40 x 25 mm: the square corner is gone, the middle of its arc is on the border.
+        assert_eq!(scene.surface_height(&g.to_workpiece(19.8, 12.3)), Some(0.0));
+        assert!(
+            scene
+                .surface_height(&g.to_workpiece(14.0, 12.4))
+                .expect("top")
+                > 9.0
+        );
+        assert_eq!(scene.reference_plane(), [0.0, 0.0, 1.0, -10.0]);
+        // Tilted, the truth turns with the part and stays on its surface.
+        let tilted = Scene::new(&SceneConfig {
+            tilt: TiltConfig {
+                about_x_deg: 2.0,
+                about_y_deg: 1.0,
+            },
+            ..config
+        })
+        .expect("tilted");
+        let level = &scene.ground_truth()[0];
+        let truth = &tilted.ground_truth()[0];
+        let back = tilted.to_scene_frame(&truth.peak);
+        assert!(
+            (back - level.peak).norm() < 1e-9,
+            "{back} vs {}",
+            level.peak
+        );
+        let [a, b, c, d] = tilted.reference_plane();
+        let height = a * truth.peak.x + b * truth.peak.y + c * truth.peak.z + d;
+        assert!(
+            (height - 0.5).abs() <= scene.texture_bound() + 1e-9,
+            "{height}"
+        );
+        assert!((c - 2f64.to_radians().cos() * 1f64.to_radians().cos()).abs() < 1e-12);
+        // The part's centre stays where it was, at top_z.
+        assert!((a * g.centre.x + b * g.centre.y + c * g.top_z + d).abs() < 1e-12);
+        assert!(truth.bbox_min.z < truth.peak.z && truth.peak.z < truth.bbox_max.z);
     }
 
     #[test]

@@ -5,7 +5,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::*;
-use crate::config::{DefectConfig, NuisanceConfig, PartConfig, SceneConfig, TopConfig};
+use crate::config::{
+    DefectConfig, NuisanceConfig, PartConfig, PartShape, SceneConfig, TiltConfig, TopConfig,
+};
 use crate::path::{RasterParams, RasterPath, sensor_mount};
 
 fn quiet() -> NuisanceConfig {
@@ -301,12 +303,14 @@ fn rays_agree_with_brute_force_marching() {
                 length: 12.0,
                 width: 2.5,
                 depth: 0.6,
+                arc: false,
             },
             DefectConfig::CollapsedEdge {
                 angle_deg: 95.0,
                 length: 10.0,
                 width: 3.0,
                 depth: 0.6,
+                inner: false,
             },
             DefectConfig::Ripple {
                 u: 10.0,
@@ -316,6 +320,8 @@ fn rays_agree_with_brute_force_marching() {
                 wavelength: 6.0,
                 amplitude: 0.4,
                 phase_deg: 0.0,
+                angle_deg: 0.0,
+                arc: false,
             },
             DefectConfig::Pit {
                 u: -12.0,
@@ -328,34 +334,45 @@ fn rays_agree_with_brute_force_marching() {
         ],
         ..SceneConfig::default()
     };
-    let scene = Scene::new(&config).expect("scene");
+    agree_with_brute_force(&config, 77, 4.0, -2.0);
+}
+
+/// Casts 24 profiles from random poses over the part centred near `(x, y)` and checks a
+/// tenth of their rays against [`oracle`]; every outcome (seen, shadowed, missed, marched)
+/// must occur.
+fn agree_with_brute_force(config: &SceneConfig, seed: u64, x: f64, y: f64) {
+    let scene = Scene::new(config).expect("scene");
     let part = scene.part.as_ref().expect("part");
+    let top = part.geometry.top_z;
     let scanner = LineScannerParams::default()
         .points(640)
         .noise_sigma(0.0)
         .check()
         .expect("scanner");
-    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    let to_scene = scene.tilt.map_or_else(Isometry3::identity, |t| t.to_scene);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut rays, mut seen, mut shadowed, mut missed, mut marched) = (0, 0, 0, 0, 0);
     for k in 0..24 {
         // Most poses as a robot scans; the last few tilted far enough to need the march.
         let max_tilt: f64 = if k < 20 { 25.0 } else { 55.0 };
         let pose = looking_down(
-            4.0 + rng.gen_range(-28.0..28.0),
-            -2.0 + rng.gen_range(-28.0..28.0),
-            10.0 + 95.0 + rng.gen_range(-15.0..15.0),
+            x + rng.gen_range(-28.0..28.0),
+            y + rng.gen_range(-28.0..28.0),
+            top + 95.0 + rng.gen_range(-15.0..15.0),
             rng.gen_range(0.0..std::f64::consts::TAU),
             rng.gen_range(0.0..max_tilt).to_radians(),
             rng.gen_range(0.0..std::f64::consts::TAU),
         );
         let profile = scanner.scan(&scene, &pose, &mut rng);
+        // The oracle works in the scene frame; depths along a ray are the same in both.
+        let in_scene = to_scene * pose;
         for i in (0..640).step_by(8) {
             rays += 1;
-            let d = pose.rotation * Vector3::new(scanner.slopes[i], 0.0, 1.0);
+            let d = in_scene.rotation * Vector3::new(scanner.slopes[i], 0.0, 1.0);
             if part.slope * (d.x * d.x + d.y * d.y).sqrt() >= -d.z * CONTRACTION_LIMIT {
                 marched += 1;
             }
-            let expected = oracle(&scanner, &scene, &pose, i);
+            let expected = oracle(&scanner, &scene, &in_scene, i);
             let got = profile.points[i].map(|(_, z)| z);
             match (expected, got) {
                 (Some(e), Some(g)) => {
@@ -385,4 +402,172 @@ fn rays_agree_with_brute_force_marching() {
         seen > rays / 2 && shadowed > 10 && missed > 10 && marched > 10,
         "{rays} rays: {seen} seen, {shadowed} shadowed, {missed} missed, {marched} marched"
     );
+}
+
+#[test]
+fn rays_agree_with_brute_force_on_rings_rounded_blocks_and_tilted_scenes() {
+    let ring = SceneConfig {
+        seed: 6,
+        part: Some(PartConfig {
+            shape: PartShape::Ring,
+            radius: Some(16.0),
+            inner_radius: Some(11.0),
+            yaw_deg: 10.0,
+            center_x: -3.0,
+            center_y: 2.0,
+            ..PartConfig::default()
+        }),
+        top: TopConfig {
+            roughness: 0.02,
+            ..TopConfig::default()
+        },
+        nuisances: quiet(),
+        defects: vec![
+            DefectConfig::Ridge {
+                u: 0.0,
+                v: 13.5,
+                length: 12.0,
+                width: 2.5,
+                height: 0.6,
+                arc: true,
+            },
+            DefectConfig::Pit {
+                u: 0.0,
+                v: -13.5,
+                length: 4.0,
+                width: 2.5,
+                angle_deg: 0.0,
+                depth: 0.5,
+            },
+            DefectConfig::CollapsedEdge {
+                angle_deg: 200.0,
+                length: 8.0,
+                width: 2.0,
+                depth: 0.5,
+                inner: true,
+            },
+        ],
+        ..SceneConfig::default()
+    };
+    agree_with_brute_force(&ring, 78, -3.0, 2.0);
+    let rounded = SceneConfig {
+        seed: 7,
+        part: Some(PartConfig {
+            length: Some(36.0),
+            width: Some(22.0),
+            corner_radius: Some(8.0),
+            yaw_deg: -35.0,
+            ..PartConfig::default()
+        }),
+        nuisances: quiet(),
+        defects: vec![
+            DefectConfig::FlatBlob {
+                u: 5.0,
+                v: 2.0,
+                length: 8.0,
+                width: 6.0,
+                angle_deg: 20.0,
+                height: 0.5,
+                flank: 0.4,
+            },
+            DefectConfig::Mixed {
+                u: -8.0,
+                v: -3.0,
+                angle_deg: 60.0,
+                separation: 6.0,
+                bulge_length: 4.0,
+                bulge_width: 3.0,
+                height: 0.4,
+                dent_length: 5.0,
+                dent_width: 3.0,
+                dent_angle_deg: 90.0,
+                depth: 0.4,
+            },
+        ],
+        ..SceneConfig::default()
+    };
+    agree_with_brute_force(&rounded, 79, 0.0, 0.0);
+    let tilted = SceneConfig {
+        tilt: TiltConfig {
+            about_x_deg: 2.0,
+            about_y_deg: -2.5,
+        },
+        ..rounded
+    };
+    agree_with_brute_force(&tilted, 80, 0.0, 0.0);
+}
+
+#[test]
+fn mixed_pixels_fill_step_edges_and_dropouts_cut_runs() {
+    // A 10 mm block scanned square across its +v edge: the line crosses from the top to the
+    // plate. Mixed pixels put points at heights between the two, next to the edge only.
+    let scene_with = |nuisances: NuisanceConfig| {
+        Scene::new(&SceneConfig {
+            part: Some(PartConfig::default()),
+            nuisances,
+            ..SceneConfig::default()
+        })
+        .expect("scene")
+    };
+    let scanner = LineScannerParams::default()
+        .noise_sigma(0.0)
+        .check()
+        .expect("scanner");
+    // Looking straight down at (0, 12.5): half the line on the top, half on the plate.
+    let pose = looking_down(
+        0.0,
+        12.5,
+        10.0 + 95.0,
+        std::f64::consts::FRAC_PI_2,
+        0.0,
+        0.0,
+    );
+    let between = |scene: &Scene, seed: u64| {
+        let p = scanner.scan(scene, &pose, &mut ChaCha8Rng::seed_from_u64(seed));
+        let mid: Vec<Point3<f64>> = p
+            .transformed(&pose)
+            .filter(|q| q.z > 0.5 && q.z < 9.0)
+            .collect();
+        (p, mid)
+    };
+    let (clean, mid) = between(&scene_with(quiet()), 1);
+    assert!(mid.is_empty(), "no point between top and plate: {mid:?}");
+    let mixed = scene_with(NuisanceConfig {
+        mixed_pixels: 1.0,
+        ..quiet()
+    });
+    let mut seen = 0;
+    for seed in 0..20 {
+        let (p, mid) = between(&mixed, seed);
+        assert_eq!(
+            p.valid(),
+            clean.valid(),
+            "mixing moves points, it drops none"
+        );
+        // At most the two points beside the edge, and at the edge.
+        assert!(mid.len() <= 2, "{mid:?}");
+        for q in &mid {
+            assert!((q.y - 12.5).abs() < 0.2, "{q}");
+        }
+        seen += mid.len();
+    }
+    assert!(seen >= 20, "{seen} mixed pixels in 20 profiles");
+
+    let dropping = scene_with(NuisanceConfig {
+        dropout_probability: 1.0,
+        dropout_length: 50,
+        ..quiet()
+    });
+    for seed in 0..20 {
+        let p = scanner.scan(&dropping, &pose, &mut ChaCha8Rng::seed_from_u64(seed));
+        let missing = clean.valid() - p.valid();
+        assert!((1..=50).contains(&missing), "{missing} missing");
+        // One run.
+        let runs = p
+            .points
+            .windows(2)
+            .filter(|w| w[0].is_some() && w[1].is_none())
+            .count();
+        assert!(runs <= 2, "{runs} runs");
+    }
 }
