@@ -93,7 +93,7 @@ pub struct IdentifyParams {
     /// [`crate::rolloff`]).
     pub rolloff_profile_mm: f64,
     /// Bulge and dent regions smaller than this are specks (roughness crests, spatter,
-    /// leftover outliers) and stay out of the features, mm² (default 1.0, a third of the
+    /// leftover outliers) and stay out of the features, mm² (default 0.7, a quarter of the
     /// smallest defect worth a pause).
     pub min_region_area_mm2: f64,
     /// Bulge and dent regions whose peak lies less than this many layer thicknesses from the
@@ -125,7 +125,7 @@ impl Default for IdentifyParams {
             cell_mm: 0.2,
             edge_band_mm: 0.6,
             rolloff_profile_mm: 4.0,
-            min_region_area_mm2: 1.0,
+            min_region_area_mm2: 0.7,
             min_peak_layers: 0.5,
             under_surface_mm: 0.4,
             max_defect_height_mm: 2.5,

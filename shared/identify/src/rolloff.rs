@@ -31,8 +31,14 @@ use crate::surface::{SIDE, Surface, chamfer};
 /// Width of the rim whose depth tells a rolling border from a cut, mm.
 pub const RIM_MM: f64 = 0.4;
 
-/// Radius along the border over which a rim cell's neighbours must roll too, mm: a collapsed
-/// edge is a few mm to about 20 mm long, a roll-off runs along the whole border.
+/// Share of the rim below `−t/4` from which the window's border is taken to roll. Under it,
+/// a dipping stretch of rim rolls only when the rim within [`BORDER_MM`] of it dips too: a
+/// collapsed edge (a few mm to about 20 mm long, a small share of a window's rim) on a border
+/// that does not roll is no roll-off profile. Over it, the window's part border rolls (its
+/// cut ends do not), and a collapsed edge is deeper than the profile measured along it all.
+pub const ROLLING_SHARE: f64 = 0.25;
+
+/// Radius along the border over which a rim cell's neighbours must roll too, mm.
 pub const BORDER_MM: f64 = 10.0;
 
 /// Side of the square over which the rim's depth is averaged, mm.
@@ -108,10 +114,19 @@ impl RollOff {
             .filter(|&c| is_rim(c) && count_box[c] > 0.0)
             .map(|c| (c, sum_box[c] / count_box[c]))
             .collect();
-        let border = border_median(&rim_depth, nv, cell);
+        let deep = rim_depth.iter().filter(|(_, d)| *d < rolling_depth).count();
         let mut rolls = vec![false; nu * nv];
-        for (&(c, depth), &around) in rim_depth.iter().zip(&border) {
-            rolls[c] = depth < rolling_depth && around < rolling_depth;
+        if deep as f64 >= ROLLING_SHARE * rim_depth.len() as f64 {
+            // The border rolls: a good part of the rim is below the top.
+            for &(c, depth) in &rim_depth {
+                rolls[c] = depth < rolling_depth;
+            }
+        } else {
+            // Little of the rim dips: each dip must have the border around it dip too.
+            let border = border_median(&rim_depth, nv, cell);
+            for (&(c, depth), &around) in rim_depth.iter().zip(&border) {
+                rolls[c] = depth < rolling_depth && around < rolling_depth;
+            }
         }
         let rolling_cells = rolls.iter().filter(|&&r| r).count();
         if rolling_cells == 0 {

@@ -8,8 +8,10 @@
 //!   point spacing. Its bounding rectangle is the minimum-area rectangle enclosing the cells
 //!   (rotating calipers over the exact convex hull of the cell squares): stable for any shape,
 //!   where a rectangle along the principal axes turns arbitrarily for a square or a disc;
-//! - **the outline**: empty cells 4-connected to the outside of the grid are *exterior*;
-//!   enclosed empty cells (a shadowed pit, a missing profile) are holes, not outline;
+//! - **the outline**: empty cells 4-connected to the outside of the grid are *exterior*, and
+//!   so are enclosed empty areas wide enough to hold a disc of [`HOLE_RADIUS_MM`] (the
+//!   middle of a ring); narrower enclosed empty cells (a shadowed pit, dropped points) are
+//!   holes, not outline;
 //! - **the edge band**: occupied cells within `edge_band_mm` of an exterior cell (3-4 chamfer
 //!   distance between cell centres, within 8 % of Euclidean) are the band where the top layer
 //!   rolls off.
@@ -23,6 +25,11 @@ use nalgebra::Point3;
 
 /// Most cells a window's grid may have (about 820 x 820 mm at 0.2 mm).
 pub const MAX_CELLS: usize = 1 << 24;
+
+/// Radius of the largest disc an enclosed empty area must hold to be a hole in the part (its
+/// rim a border), mm: a ring's middle holds one, a pit's shadow or a row of dropped points
+/// does not.
+pub const HOLE_RADIUS_MM: f64 = 1.0;
 
 /// Chamfer steps: 3 to a side neighbour, 4 to a diagonal one.
 pub(crate) const SIDE: u16 = 3;
@@ -114,7 +121,7 @@ impl Surface {
             occupied[c as usize] = true;
         }
         let occupied_cells = occupied.iter().filter(|&&o| o).count();
-        let exterior = exterior(&occupied, nu, nv);
+        let exterior = exterior(&occupied, nu, nv, cell_mm);
         let dist = chamfer(&exterior, nu, nv);
         // Occupied cells are at least one step from the exterior: a limit of 0 is no band.
         let band_limit = (f64::from(SIDE) * edge_band_mm / cell_mm)
@@ -273,29 +280,57 @@ impl Surface {
 }
 
 /// Empty cells 4-connected to the padding corner (the grid's outer ring is always empty).
-fn exterior(occupied: &[bool], nu: usize, nv: usize) -> Vec<bool> {
+fn exterior(occupied: &[bool], nu: usize, nv: usize, cell_mm: f64) -> Vec<bool> {
+    let neighbours = |c: usize| {
+        let (iu, iv) = (c / nv, c % nv);
+        [
+            (iu > 0).then(|| c - nv),
+            (iu + 1 < nu).then(|| c + nv),
+            (iv > 0).then(|| c - 1),
+            (iv + 1 < nv).then(|| c + 1),
+        ]
+        .into_iter()
+        .flatten()
+    };
     let mut exterior = vec![false; nu * nv];
     let mut stack = vec![0usize];
     exterior[0] = true;
     while let Some(c) = stack.pop() {
-        let (iu, iv) = (c / nv, c % nv);
-        let mut visit = |n: usize| {
+        for n in neighbours(c) {
             if !occupied[n] && !exterior[n] {
                 exterior[n] = true;
                 stack.push(n);
             }
-        };
-        if iu > 0 {
-            visit(c - nv);
         }
-        if iu + 1 < nu {
-            visit(c + nv);
+    }
+    // An enclosed empty area that holds a disc of HOLE_RADIUS_MM is a hole in the part (the
+    // middle of a ring), whose rim is border like the outside's; a shadow in a pit or a
+    // dropout is narrower.
+    let clear = chamfer(occupied, nu, nv);
+    let wide = (f64::from(SIDE) * HOLE_RADIUS_MM / cell_mm).ceil() as u16;
+    let mut seen = exterior.clone();
+    let mut hole = Vec::new();
+    for start in 0..nu * nv {
+        if occupied[start] || seen[start] {
+            continue;
         }
-        if iv > 0 {
-            visit(c - 1);
+        hole.clear();
+        hole.push(start);
+        seen[start] = true;
+        let mut k = 0;
+        while k < hole.len() {
+            for n in neighbours(hole[k]) {
+                if !occupied[n] && !seen[n] {
+                    seen[n] = true;
+                    hole.push(n);
+                }
+            }
+            k += 1;
         }
-        if iv + 1 < nv {
-            visit(c + 1);
+        if hole.iter().any(|&c| clear[c] >= wide) {
+            for &c in &hole {
+                exterior[c] = true;
+            }
         }
     }
     exterior
