@@ -5,7 +5,7 @@
         [--json OUT.json] [--cad-plane] [--min-area 3] [--radius 2]
 
 Runs `BIN analyze DIR/FILE --layer-thickness T --json` for every window (with `--cad-plane`
-also `--plane a b c d`, the nominal top plane of the labels) and prints the overall accuracy,
+also `--plane a,b,c,d`, the nominal top plane of the labels) and prints the overall accuracy,
 the confusion matrix, the accuracy by part, nuisance tag and defect shape, the localisation
 recall and precision, the false-alarm rate on defect-free windows and the analyze times.
 A failed run counts as a wrong answer; the exit code is 1 if any run failed, else 0.
@@ -28,9 +28,7 @@ def run_one(binary, data, rec, cad_plane, cwd, timeout):
     cmd = [binary, "analyze", os.path.join(data, rec["file"]), "--layer-thickness",
            repr(float(rec["layer_thickness"])), "--json"]
     if cad_plane:
-        # four separate fixed-point values: this CLI rejects the comma form `--plane a,b,c,d`
-        # and takes a negative number in exponent form (-6e-05) for an option
-        cmd += ["--plane"] + ["%.10f" % float(v) for v in rec["plane"]]
+        cmd += ["--plane=" + ",".join(repr(float(v)) for v in rec["plane"])]
     t0 = time.time()
     try:
         p = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=timeout)
