@@ -28,6 +28,10 @@ use crate::knn::{Algorithm, KnnParams, Weights};
 use crate::mlp::{Activation, LearningRate, MlpParams, Solver};
 use crate::{Error, Kind, Label, Params, Pipeline};
 
+/// Stack of a grid-search worker thread, bytes: reserved, touched only as deep as a fit
+/// recurses.
+const WORKER_STACK_BYTES: usize = 64 << 20;
+
 /// Search settings. Defaults: 5 folds, 20 % test, seed 0, every core.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -460,7 +464,10 @@ pub fn compare(
     let done = AtomicUsize::new(0);
     std::thread::scope(|s| {
         for _ in 0..cfg.workers().min(tasks.len()) {
-            s.spawn(|| {
+            // A tree grown to one row a leaf on heavy-tailed features recurses once per row:
+            // a spawned thread's 2 MiB is not enough.
+            let worker = std::thread::Builder::new().stack_size(WORKER_STACK_BYTES);
+            let spawned = worker.spawn_scoped(s, || {
                 loop {
                     let t = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&(g, c)) = tasks.get(t) else { break };
@@ -477,6 +484,9 @@ pub fn compare(
                     });
                 }
             });
+            if spawned.is_err() {
+                break;
+            }
         }
     });
     let scores = scores
