@@ -42,9 +42,10 @@
 //! bash deploy/models/train-default.sh
 //! ```
 //!
-//! which generates an 800-window training set (seed 1) and a 200-window held-out set (seed 2,
-//! `--wide` ranges) with `layerguard dataset` and runs `layerguard train --data … --holdout …
-//! --seed 1 --out deploy/models/default.json`. See `deploy/models/README.md`.
+//! which generates an 800-window training set (seed 1, the broad ranges) and a 200-window
+//! held-out set (seed 2, from `deploy/models/holdout-ranges.json`, a generator configuration
+//! training never sees) with `layerguard dataset` and runs `layerguard train --data …
+//! --holdout … --seed 1 --out deploy/models/default.json`. See `deploy/models/README.md`.
 //!
 //! # Plots
 //!

@@ -118,6 +118,9 @@ impl Builder<'_> {
         let (mut left, mut right): (Vec<usize>, Vec<usize>) = rows
             .iter()
             .partition(|&&r| self.x[[r, split.feature]] <= split.threshold);
+        if left.is_empty() || right.is_empty() {
+            return id;
+        }
         let l = self.build(&mut left, depth + 1);
         let r = self.build(&mut right, depth + 1);
         self.nodes[id as usize] = Node::Split {
@@ -168,7 +171,10 @@ impl Builder<'_> {
                         left[y[sorted[i]]] += w[sorted[i]];
                         let (a, b) = (value(sorted[i]), value(sorted[i + 1]));
                         if b > a {
-                            consider(f, a + (b - a) / 2.0, &left, i + 1);
+                            // The midpoint of two neighbouring floats rounds to `b`, which
+                            // would send every row left (scikit-learn takes `a` then too).
+                            let mid = a + (b - a) / 2.0;
+                            consider(f, if mid < b { mid } else { a }, &left, i + 1);
                         }
                     }
                 }
@@ -565,6 +571,23 @@ mod tests {
             t.predict_unchecked(array![[6.4, 0.0], [6.6, 0.0]].view()),
             [0, 1]
         );
+    }
+
+    #[test]
+    fn neighbouring_floats_split_between_them() {
+        // The midpoint of 1 and the next float up rounds to the upper one: the split must
+        // still send the lower row left, not every row (which recursed without end).
+        let up = f64::from_bits(1.0f64.to_bits() + 1);
+        let x = array![[1.0], [up], [up]];
+        let y = [0, 1, 1];
+        let best = TreeParams {
+            splitter: Splitter::Best,
+            max_depth: None,
+            ..TreeParams::default()
+        };
+        let t = Tree::fit(&best, x.view(), &y, None, 0).unwrap();
+        assert_eq!(t.depth(), 1);
+        assert_eq!(t.predict_unchecked(x.view()), [0, 1, 1]);
     }
 
     #[test]
