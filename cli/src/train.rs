@@ -631,8 +631,13 @@ fn leave_one_group_out(
             continue;
         }
         let pick = |rows: &[usize]| rows.iter().map(|&i| y[i]).collect::<Vec<usize>>();
-        let fitted = Pipeline::fit(params, x.select(Axis(0), &outside).view(), &pick(&outside), seed)
-            .and_then(|m| m.predict(x.select(Axis(0), &inside).view()));
+        let fitted = Pipeline::fit(
+            params,
+            x.select(Axis(0), &outside).view(),
+            &pick(&outside),
+            seed,
+        )
+        .and_then(|m| m.predict(x.select(Axis(0), &inside).view()));
         match fitted {
             Ok(pred) => {
                 let truth = pick(&inside);

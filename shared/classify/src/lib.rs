@@ -63,7 +63,9 @@ pub mod search;
 pub mod tree;
 
 pub use classifier::{Fitted, Kind, Params, Pipeline};
-pub use model::{ClassLocalisation, GroupScore, HoldoutInfo, LocalisationInfo, ModelFile, TrainingInfo};
+pub use model::{
+    ClassLocalisation, GroupScore, HoldoutInfo, LocalisationInfo, ModelFile, TrainingInfo,
+};
 /// The matrix crate of this API (rows = windows), for callers that do not depend on it.
 pub use ndarray;
 pub use search::{Comparison, ConfusionMatrix, SearchConfig};

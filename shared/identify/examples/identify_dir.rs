@@ -19,10 +19,18 @@ use layerguard_geometry::Plane;
 use layerguard_identify::{IdentifyParams, RegionKind, identify};
 
 fn cleaned(dir: &Path, cache: Option<&Path>, file: &str) -> Result<(PointCloud, Plane)> {
-    let cached = cache.map(|c| (c.join(format!("{file}.top.pcd")), c.join(format!("{file}.plane"))));
+    let cached = cache.map(|c| {
+        (
+            c.join(format!("{file}.top.pcd")),
+            c.join(format!("{file}.plane")),
+        )
+    });
     if let Some((top, plane)) = &cached {
         if let (Ok(p), Ok(text)) = (pcd::read(top), std::fs::read_to_string(plane)) {
-            let c: Vec<f64> = text.split_whitespace().filter_map(|s| s.parse().ok()).collect();
+            let c: Vec<f64> = text
+                .split_whitespace()
+                .filter_map(|s| s.parse().ok())
+                .collect();
             if c.len() == 4 {
                 return Ok((p.cloud, Plane::from_coefficients(c[0], c[1], c[2], c[3])?));
             }
@@ -43,7 +51,13 @@ fn cleaned(dir: &Path, cache: Option<&Path>, file: &str) -> Result<(PointCloud, 
     Ok((c.cloud, c.plane))
 }
 
-fn one(dir: &Path, cache: Option<&Path>, file: &str, t: f64, base: &IdentifyParams) -> Result<serde_json::Value> {
+fn one(
+    dir: &Path,
+    cache: Option<&Path>,
+    file: &str,
+    t: f64,
+    base: &IdentifyParams,
+) -> Result<serde_json::Value> {
     let (top, plane) = cleaned(dir, cache, file)?;
     let params = base.layer_thickness(t).check()?;
     let id = identify(&top.points, Some(plane), &params)?;
@@ -59,13 +73,18 @@ fn one(dir: &Path, cache: Option<&Path>, file: &str, t: f64, base: &IdentifyPara
             })
         })
         .collect();
-    Ok(serde_json::json!({"file": file, "plane": id.plane.coefficients(), "split": id.split,
-        "regions": regions, "features": id.features.values().to_vec()}))
+    Ok(
+        serde_json::json!({"file": file, "plane": id.plane.coefficients(), "split": id.split,
+        "regions": regions, "features": id.features.values().to_vec()}),
+    )
 }
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let dir = PathBuf::from(args.first().context("usage: identify_dir DIR [--cache DIR2]")?);
+    let dir = PathBuf::from(
+        args.first()
+            .context("usage: identify_dir DIR [--cache DIR2]")?,
+    );
     let cache = args
         .iter()
         .position(|a| a == "--cache")
@@ -83,7 +102,10 @@ fn main() -> Result<()> {
     for line in std::io::BufReader::new(std::fs::File::open(dir.join("labels.jsonl"))?).lines() {
         let v: serde_json::Value = serde_json::from_str(&line?)?;
         let file = v["file"].as_str().context("file")?.to_string();
-        windows.push((file, v["layer_thickness"].as_f64().context("layer_thickness")?));
+        windows.push((
+            file,
+            v["layer_thickness"].as_f64().context("layer_thickness")?,
+        ));
     }
     let next = AtomicUsize::new(0);
     let out: Mutex<Vec<Option<String>>> = Mutex::new(vec![None; windows.len()]);
@@ -92,10 +114,14 @@ fn main() -> Result<()> {
             s.spawn(|| {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some((file, t)) = windows.get(i) else { break };
+                    let Some((file, t)) = windows.get(i) else {
+                        break;
+                    };
                     let line = match one(&dir, cache.as_deref(), file, *t, &base) {
                         Ok(v) => v.to_string(),
-                        Err(e) => serde_json::json!({"file": file, "error": format!("{e:#}")}).to_string(),
+                        Err(e) => {
+                            serde_json::json!({"file": file, "error": format!("{e:#}")}).to_string()
+                        }
                     };
                     if let Ok(mut o) = out.lock() {
                         o[i] = Some(line);
@@ -104,7 +130,12 @@ fn main() -> Result<()> {
             });
         }
     });
-    for line in out.into_inner().map_err(|_| anyhow::anyhow!("poisoned"))?.into_iter().flatten() {
+    for line in out
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("poisoned"))?
+        .into_iter()
+        .flatten()
+    {
         println!("{line}");
     }
     Ok(())

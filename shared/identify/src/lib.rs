@@ -460,8 +460,7 @@ pub fn identify(
         min_area_mm2: p.min_region_area_mm2,
         // A region must rise past `t/2` by more than the noise does: its peak is the largest
         // of many noisy heights.
-        min_peak_mm: (p.min_peak_layers * p.layer_thickness_mm)
-            .max(half + NOISE_PEAKS * noise_mm),
+        min_peak_mm: (p.min_peak_layers * p.layer_thickness_mm).max(half + NOISE_PEAKS * noise_mm),
         half_layer_mm: half,
         attach_mm: f64::from(params.dbscan().eps_mm()),
     };
@@ -855,7 +854,10 @@ mod tests {
                 pts.push(Point3::new(x, y, 5.0 + trench + texture));
             }
         }
-        let params = IdentifyParams::new().edge_band(0.0).check().expect("params");
+        let params = IdentifyParams::new()
+            .edge_band(0.0)
+            .check()
+            .expect("params");
         let id = identify(&pts, None, &params).expect("identify");
         assert!(
             (id.plane.signed_distance(&Point3::new(15.0, 0.5, 5.01)) as f32).abs() < 0.02,

@@ -153,7 +153,12 @@ pub fn settle_on_plateau(
         return None;
     }
     let keep = t / 4.0;
-    let support = |q: &Plane| sample.iter().filter(|p| q.signed_distance(p).abs() <= keep).count();
+    let support = |q: &Plane| {
+        sample
+            .iter()
+            .filter(|p| q.signed_distance(p).abs() <= keep)
+            .count()
+    };
     let mut best = (support(plane), *plane);
     let mut rng = 0x9E37_79B9_7F4A_7C15_u64;
     let mut next = |n: usize| {
@@ -215,7 +220,11 @@ pub fn settle_on_plateau(
     let height = |b: usize| (b as f64 + 0.5) * bin - reach;
     let rival = (0..bins)
         .filter(|&b| height(b).abs() >= t / 2.0)
-        .map(|b| hist[b.saturating_sub(half)..(b + half + 1).min(bins)].iter().sum::<usize>())
+        .map(|b| {
+            hist[b.saturating_sub(half)..(b + half + 1).min(bins)]
+                .iter()
+                .sum::<usize>()
+        })
         .max()
         .unwrap_or(0);
     ((rival as f64) < RIVAL_SHARE * most as f64).then_some(refit)
