@@ -25,15 +25,15 @@ fn cleaned(dir: &Path, cache: Option<&Path>, file: &str) -> Result<(PointCloud, 
             c.join(format!("{file}.plane")),
         )
     });
-    if let Some((top, plane)) = &cached {
-        if let (Ok(p), Ok(text)) = (pcd::read(top), std::fs::read_to_string(plane)) {
-            let c: Vec<f64> = text
-                .split_whitespace()
-                .filter_map(|s| s.parse().ok())
-                .collect();
-            if c.len() == 4 {
-                return Ok((p.cloud, Plane::from_coefficients(c[0], c[1], c[2], c[3])?));
-            }
+    if let Some((top, plane)) = &cached
+        && let (Ok(p), Ok(text)) = (pcd::read(top), std::fs::read_to_string(plane))
+    {
+        let c: Vec<f64> = text
+            .split_whitespace()
+            .filter_map(|s| s.parse().ok())
+            .collect();
+        if c.len() == 4 {
+            return Ok((p.cloud, Plane::from_coefficients(c[0], c[1], c[2], c[3])?));
         }
     }
     let path = dir.join(file);

@@ -840,6 +840,29 @@ mod tests {
     }
 
     #[test]
+    fn a_short_window_whose_part_border_rolls_corner_to_corner_has_no_dent() {
+        // A window 3 mm along the tracks cut from a top 20 mm wide: its cut ends (x = 0 and
+        // x = 3, 20 mm each) stay at the top's level, its two stretches of part border (y = 0
+        // and y = 20, 3 mm each) roll off 1 mm wide and 0.25 mm deep, below -t/2 for their
+        // outer 0.5 mm. Too little of the rim rolls to measure a profile, so that rim is left
+        // below -t/2, and it lies within the 0.6 mm edge band: roll-off, not a dent. (A band
+        // rounded down to two cells made this a dent and paused the demo's clean block.)
+        let mut pts = Vec::new();
+        for i in 0..30 {
+            for j in 0..200 {
+                let (x, y) = (0.05 + 0.1 * i as f32, 0.05 + 0.1 * j as f32);
+                let d = y.min(20.0 - y);
+                let roll = if d < 1.0 { -0.25 * (1.0 - d) } else { 0.0 };
+                let texture = 0.01 * ((i + j) % 3) as f32;
+                pts.push(Point3::new(x, y, roll + texture));
+            }
+        }
+        let id = identify(&pts, None, &given(0.6)).expect("identify");
+        let defects: Vec<&Region> = id.defect_regions().collect();
+        assert!(defects.is_empty(), "{defects:?}");
+    }
+
+    #[test]
     fn a_trench_along_a_thin_wall_does_not_pull_the_plane_off_the_top() {
         // A wall top 3 mm wide and 30 mm long at z = 5 with a trench 1.6 mm wide along its
         // middle, 0.5 mm deep: half the top. The robust least-squares plane sits under the

@@ -26,7 +26,7 @@
 //! Points above the plane are never changed (a bulge at the border stays whole), nor any point
 //! farther than `rolloff_profile_mm` from a rolling rim.
 
-use crate::surface::{SIDE, Surface, chamfer};
+use crate::surface::{SIDE, Surface, chamfer, whole_steps};
 
 /// Width of the rim whose depth tells a rolling border from a cut, mm.
 pub const RIM_MM: f64 = 0.4;
@@ -81,12 +81,12 @@ impl RollOff {
     ) -> Self {
         let (nu, nv) = surface.shape();
         let cell = surface.cell_mm();
-        let steps = (profile_mm / cell).floor() as usize;
+        let steps = whole_steps(profile_mm / cell) as usize;
         if steps == 0 {
             return Self::none(nu * nv);
         }
         // Mean height of the rim cells.
-        let rim_limit = (f64::from(SIDE) * RIM_MM / cell).floor() as u16;
+        let rim_limit = whole_steps(f64::from(SIDE) * RIM_MM / cell) as u16;
         let dist = surface.dist();
         let is_rim = |c: usize| surface.occupied()[c] && dist[c] <= rim_limit;
         let mut sum = vec![0.0f64; nu * nv];

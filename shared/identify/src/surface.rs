@@ -23,6 +23,12 @@
 
 use nalgebra::Point3;
 
+/// The whole number of steps in `ratio` (a length over a step), forgiving the rounding of
+/// decimal lengths: 0.6 mm / 0.2 mm is 2.999… in binary and holds 3 cells, not 2.
+pub(crate) fn whole_steps(ratio: f64) -> f64 {
+    (ratio + 1e-9).floor()
+}
+
 /// Most cells a window's grid may have (about 820 x 820 mm at 0.2 mm).
 pub const MAX_CELLS: usize = 1 << 24;
 
@@ -124,9 +130,8 @@ impl Surface {
         let exterior = exterior(&occupied, nu, nv, cell_mm);
         let dist = chamfer(&exterior, nu, nv);
         // Occupied cells are at least one step from the exterior: a limit of 0 is no band.
-        let band_limit = (f64::from(SIDE) * edge_band_mm / cell_mm)
-            .floor()
-            .min(f64::from(u16::MAX)) as u16;
+        let band_limit =
+            whole_steps(f64::from(SIDE) * edge_band_mm / cell_mm).min(f64::from(u16::MAX)) as u16;
         Ok(Self {
             cell_mm,
             nu,
@@ -496,6 +501,23 @@ mod tests {
         assert!(probe(0.35, 2.05), "second cell");
         assert!(!probe(0.45, 2.05), "third cell");
         assert!(!probe(1.55, 1.95), "beside the hole");
+    }
+
+    #[test]
+    fn a_band_of_a_whole_number_of_cells_holds_them_all() {
+        // 0.6 mm over 0.2 mm cells is 2.999… in binary: the band must still be three cells
+        // (9 chamfer units), as the configured width says, not two.
+        let uv = square_with_hole(40);
+        let s = Surface::new(&uv, 0.2, 0.6).expect("grid");
+        let at = |x: f32| {
+            let i = uv
+                .iter()
+                .position(|p| (p[0] - x).abs() < 1e-4 && (p[1] - 2.05).abs() < 1e-4)
+                .expect("point exists");
+            s.in_band(i)
+        };
+        assert!(at(0.45), "third cell");
+        assert!(!at(0.65), "fourth cell");
     }
 
     #[test]
