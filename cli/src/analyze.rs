@@ -9,6 +9,7 @@
 //! `defects` (kind, centroid, points, max_deviation_mm, bbox), the plane, the stage counts
 //! and the stage timings in ms. A file that cannot be read is an error (exit code 2).
 
+use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -16,6 +17,7 @@ use std::time::Instant;
 use anyhow::Context;
 use layerguard_cloud::CleanParams;
 use layerguard_cloud::pcd;
+use layerguard_cloud::pipeline::detect_profiles;
 use layerguard_geometry::Plane;
 use layerguard_identify::{IdentifyParams, PlaneSource};
 use layerguard_inspector::analysis::{Analyzer, Classifier};
@@ -123,11 +125,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let file =
         pcd::read(&args.input).with_context(|| format!("reading {}", args.input.display()))?;
     let read_ms = ms(t0);
+    // Every core for the outlier filter (the same result), and its profile path when the
+    // file is organised or its point order shows a scan.
     let cleaner = CleanParams::default()
         .check()
-        .context("cleaning parameters")?;
-    let cleaned = match &file.rows {
-        Some(rows) => cleaner.clean_profiles(&file.cloud, rows),
+        .context("cleaning parameters")?
+        .with_threads(std::thread::available_parallelism().unwrap_or(NonZeroUsize::MIN));
+    let cleaned = match file.rows.or_else(|| detect_profiles(&file.cloud.points)) {
+        Some(rows) => cleaner.clean_profiles(&file.cloud, &rows),
         None => cleaner.clean(&file.cloud),
     }
     .with_context(|| format!("cleaning {}", args.input.display()))?;

@@ -2,17 +2,21 @@
 //!
 //! Reads a raw workpiece-frame PCD cloud, runs [`layerguard_cloud::clean`] (statistical
 //! outlier removal, voxel grid, segmentation of the top surface) and writes the segmented
-//! top as PCD (ascii as in the paper, or `--binary`). An organised file (HEIGHT > 1, one
-//! profile per row) or `--profile-width N` selects the faster profile path of the
-//! outlier filter; the result is the same. `--json` prints the points after each stage,
-//! the planes found and the stage timings.
+//! top as PCD (ascii as in the paper, or `--binary`). The profile path of the outlier
+//! filter (the same result) is taken for an organised file (HEIGHT > 1, one profile per
+//! row), for `--profile-width N`, and for a file whose point order shows it was written
+//! profile by profile ([`detect_profiles`]). The filter runs on every core (`--threads`
+//! to choose). `--json` prints the points after each stage, the planes found, the stage
+//! timings and how the profile layout was found.
 
 use std::io::Write;
+use std::num::NonZeroUsize;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use layerguard_cloud::pcd::{self, Encoding};
+use layerguard_cloud::pipeline::detect_profiles;
 use layerguard_cloud::{CleanParams, Profiles};
 
 /// Arguments of `layerguard clean`.
@@ -41,9 +45,13 @@ pub struct Args {
     /// RANSAC seed.
     #[arg(long, default_value_t = CleanParams::default().seed)]
     seed: u64,
-    /// Points per profile of an unorganised file written profile by profile.
+    /// Points per profile of an unorganised file written profile by profile (found from
+    /// the point order without it).
     #[arg(long)]
     profile_width: Option<usize>,
+    /// Threads of the outlier filter (default: every core; the result is the same).
+    #[arg(long)]
+    threads: Option<NonZeroUsize>,
     /// Write the output as binary PCD instead of ascii.
     #[arg(long)]
     binary: bool,
@@ -63,11 +71,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         seed: args.seed,
         ..CleanParams::default()
     };
-    let cleaner = params.check().context("invalid cleaning parameters")?;
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().unwrap_or(NonZeroUsize::MIN));
+    let cleaner = params
+        .check()
+        .context("invalid cleaning parameters")?
+        .with_threads(threads);
     let file =
         pcd::read(&args.input).with_context(|| format!("reading {}", args.input.display()))?;
     let cloud = &file.cloud;
-    let profiles = match (args.profile_width, file.rows) {
+    let (profiles, layout) = match (args.profile_width, file.rows) {
         (Some(w), _) => {
             anyhow::ensure!(
                 w > 0 && file.skipped_non_finite == 0 && cloud.len() % w == 0,
@@ -75,9 +89,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 cloud.len(),
                 file.skipped_non_finite
             );
-            Some(Profiles::uniform(w, cloud.len() / w))
+            (
+                Some(Profiles::uniform(w, cloud.len() / w)),
+                "--profile-width",
+            )
         }
-        (None, rows) => rows,
+        (None, Some(rows)) => (Some(rows), "organised file"),
+        (None, None) => match detect_profiles(&cloud.points) {
+            Some(found) => (Some(found), "point order"),
+            None => (None, "none"),
+        },
     };
     let cleaned = match &profiles {
         Some(p) => cleaner.clean_profiles(cloud, p),
@@ -99,6 +120,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             "output": args.output,
             "skipped_non_finite": file.skipped_non_finite,
             "profile_path": profiles.is_some(),
+            "profile_layout": layout,
+            "profiles": profiles.as_ref().map(Profiles::count),
+            "threads": threads,
             "params": params,
             "stages": [
                 { "stage": "statistical_outlier_removal", "points_in": c.input, "points_out": c.after_sor, "seconds": t.sor.as_secs_f64() },

@@ -5,12 +5,14 @@
 //!   [`Profiles`]: where each sensor profile starts in such a cloud.
 //! - [`pcd`]: PCD v0.7 files (read ascii, binary, binary_compressed; write ascii, binary).
 //! - [`sor`]: statistical outlier removal (pcl::StatisticalOutlierRemoval), with a general
-//!   k-d tree path and a faster exact path for clouds organised by profile ([`neighbours`]).
+//!   path for any cloud and an exact path for clouds organised by profile, one or
+//!   more threads, and a kiddo k-d tree as their reference ([`neighbours`]).
 //! - [`voxel`]: voxel grid down-sampling (pcl::VoxelGrid).
 //! - [`ransac`]: RANSAC plane segmentation (pcl::SACSegmentation, SACMODEL_PLANE).
 //! - [`segment`]: our segmentation of a window: substrate out, top surface in.
 //! - [`pipeline`]: [`clean`], the one entry point used by `layerguard clean`, `analyze`
-//!   and the cleaning service, with [`CleanParams`].
+//!   and the cleaning service, with [`CleanParams`]; [`pipeline::detect_profiles`] finds
+//!   the profiles of a cloud from its point order.
 //!
 //! Every filter takes validated parameters (a `*Params` builder whose `check()` returns
 //! the runnable filter), and refuses non-finite points rather than guessing.

@@ -1,6 +1,8 @@
 //! The cleaning pipeline of one window, in one place: statistical outlier removal, voxel
 //! grid, segmentation (paper section 2.3, Subprocess 1). Used by `layerguard clean`,
-//! `layerguard analyze` and the cleaning service.
+//! `layerguard analyze` and the cleaning service. [`detect_profiles`] finds the profile
+//! layout of a cloud written profile by profile without saying so (a PCD file with
+//! HEIGHT 1), for the profile path of the outlier filter.
 //!
 //! Defaults, for our sensor (points ~0.04 mm apart across the laser line, ~0.0125 mm
 //! along the track at 2000 profiles/s and 25 mm/s: ~2000 points/mm²) and our defects
@@ -22,9 +24,11 @@
 //!   and `column_depth = 0.75` mm (slopes up to ~72° count as surface), see
 //!   [`crate::segment`].
 
+use std::num::NonZeroUsize;
 use std::time::{Duration, Instant};
 
 use layerguard_geometry::Plane;
+use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
 use crate::ransac::RansacPlane;
@@ -170,6 +174,14 @@ pub struct Cleaned {
 }
 
 impl Cleaner {
+    /// The same cleaning with the outlier filter on `threads` threads (same result).
+    pub fn with_threads(self, threads: NonZeroUsize) -> Self {
+        Self {
+            sor: self.sor.with_threads(threads),
+            ..self
+        }
+    }
+
     /// Cleans any cloud.
     pub fn clean(&self, cloud: &PointCloud) -> Result<Cleaned, CleanError> {
         let t = Instant::now();
@@ -177,7 +189,8 @@ impl Cleaner {
         self.finish(cloud.len(), sor.cloud, t.elapsed())
     }
 
-    /// Cleans a cloud organised by `profiles` (faster outlier removal, same result).
+    /// Cleans a cloud organised by `profiles` (the profile path of the outlier filter, the
+    /// same result).
     pub fn clean_profiles(
         &self,
         cloud: &PointCloud,
@@ -224,7 +237,7 @@ pub fn clean(cloud: &PointCloud, params: &CleanParams) -> Result<Cleaned, CleanE
     params.check()?.clean(cloud)
 }
 
-/// Cleans a cloud organised by `profiles` with `params`: same result as [`clean`], faster.
+/// Cleans a cloud organised by `profiles` with `params`: same result as [`clean`].
 pub fn clean_profiles(
     cloud: &PointCloud,
     profiles: &Profiles,
@@ -233,9 +246,183 @@ pub fn clean_profiles(
     params.check()?.clean_profiles(cloud, profiles)
 }
 
+/// Points below which no layout is looked for.
+const MIN_DETECT: usize = 64;
+/// A step back along the profile axis longer than this many typical steps may start a
+/// profile; it does when it is also longer than half the typical profile's extent.
+const RESET_STEPS: f32 = 16.0;
+/// Steps that must go the scan's way along its profile axis, of all that move along it.
+const FORWARD: f64 = 0.8;
+/// Points a typical profile must have.
+const MIN_PROFILE: usize = 8;
+
+/// The profiles of a cloud written profile by profile, found from the point order: along
+/// the laser line one coordinate moves a little at each point, the same way, and jumps
+/// back at each profile start. Tries x, y and z; `None` when no axis shows that pattern
+/// (the points are in some other order). A wrong layout would only make the outlier
+/// filter slower, never change its result.
+pub fn detect_profiles(points: &[Point3<f32>]) -> Option<Profiles> {
+    let n = points.len();
+    if n < MIN_DETECT {
+        return None;
+    }
+    let mut best: Option<(f64, Vec<usize>)> = None;
+    for a in 0..3 {
+        let step = |i: usize| points[i + 1][a] - points[i][a];
+        let mut sample: Vec<f32> = (0..n - 1)
+            .step_by((n / 4096).max(1))
+            .map(|i| step(i).abs())
+            .collect();
+        let mid = sample.len() / 2;
+        let typical = *sample.select_nth_unstable_by(mid, f32::total_cmp).1;
+        if !(typical > 0.0 && typical.is_finite()) {
+            // Most points do not move along this axis.
+            continue;
+        }
+        let (mut up, mut down) = (0usize, 0usize);
+        let mut jumps = Vec::new();
+        for i in 0..n - 1 {
+            let d = step(i);
+            up += usize::from(d > 0.0);
+            down += usize::from(d < 0.0);
+            if d.abs() > RESET_STEPS * typical {
+                jumps.push((i + 1, d));
+            }
+        }
+        let forward = up.max(down) as f64 / (up + down) as f64;
+        if forward < FORWARD {
+            continue;
+        }
+        let back = if up >= down { -1.0 } else { 1.0 };
+        let starts: Vec<usize> = jumps
+            .iter()
+            .filter(|&&(_, d)| d * back > 0.0)
+            .map(|&(i, _)| i)
+            .collect();
+        // The typical extent of the pieces between those jumps.
+        let mut spans: Vec<f32> = std::iter::once(0)
+            .chain(starts.iter().copied())
+            .zip(starts.iter().copied().chain(std::iter::once(n)))
+            .map(|(from, to)| {
+                let (lo, hi) = points[from..to]
+                    .iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+                        (lo.min(p[a]), hi.max(p[a]))
+                    });
+                hi - lo
+            })
+            .collect();
+        let mid = spans.len() / 2;
+        let extent = *spans.select_nth_unstable_by(mid, f32::total_cmp).1;
+        let starts: Vec<usize> = std::iter::once(0)
+            .chain(
+                jumps
+                    .iter()
+                    .filter(|&&(_, d)| d * back > 0.5 * extent)
+                    .map(|&(i, _)| i),
+            )
+            .collect();
+        if starts.len() < 2 {
+            continue;
+        }
+        let mut lengths: Vec<usize> = starts
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .chain(std::iter::once(n - starts[starts.len() - 1]))
+            .collect();
+        let mid = lengths.len() / 2;
+        if *lengths.select_nth_unstable(mid).1 < MIN_PROFILE {
+            continue;
+        }
+        if best.as_ref().is_none_or(|(f, _)| forward > *f) {
+            best = Some((forward, starts));
+        }
+    }
+    best.and_then(|(_, starts)| Profiles::new(starts, n).ok())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `rows` profiles along y of up to `width` points along x (`dir` +1 or -1), with
+    /// dropped points and height spatter, rotated by `angle` about z.
+    fn scan(rows: usize, width: usize, dir: f32, angle: f32) -> (Vec<Point3<f32>>, Vec<usize>) {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(rows as u64);
+        let (mut pts, mut starts) = (Vec::new(), Vec::new());
+        let (c, s) = (angle.cos(), angle.sin());
+        for r in 0..rows {
+            starts.push(pts.len());
+            for i in 0..width {
+                if rng.gen_bool(0.1) {
+                    continue;
+                }
+                let x = dir * i as f32 * 0.04;
+                let y = r as f32 * 0.0125 + rng.gen_range(-0.001..0.001);
+                let z = if rng.gen_bool(0.02) {
+                    rng.gen_range(-3.0..8.0)
+                } else {
+                    0.0
+                };
+                pts.push(Point3::new(c * x - s * y, s * x + c * y, z));
+            }
+        }
+        (pts, starts)
+    }
+
+    #[test]
+    fn a_scan_written_profile_by_profile_is_found() {
+        for (dir, angle) in [
+            (1.0, 0.0),
+            (-1.0, 0.0),
+            (1.0, 0.5),
+            (-1.0, 1.2),
+            (1.0, std::f32::consts::FRAC_PI_2),
+        ] {
+            let (pts, starts) = scan(60, 300, dir, angle);
+            let found = detect_profiles(&pts).expect("a scan");
+            assert_eq!(
+                found.starts(),
+                starts.as_slice(),
+                "dir {dir}, angle {angle}"
+            );
+        }
+    }
+
+    #[test]
+    fn other_orders_are_not_taken_for_a_scan() {
+        use rand::SeedableRng;
+        use rand::seq::SliceRandom;
+        let (mut pts, _) = scan(60, 300, 1.0, 0.3);
+        let one_profile = scan(1, 300, 1.0, 0.0).0;
+        assert_eq!(detect_profiles(&one_profile), None);
+        assert_eq!(detect_profiles(&pts[..40]), None);
+        pts.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+        assert_eq!(detect_profiles(&pts), None);
+        pts.sort_by(|a, b| a.x.total_cmp(&b.x));
+        assert_eq!(detect_profiles(&pts), None);
+        assert_eq!(
+            detect_profiles(&vec![Point3::new(1.0, 2.0, 3.0); 500]),
+            None
+        );
+        // Non-finite points (the filter refuses them later) are no reason to panic.
+        let mut odd = scan(20, 100, 1.0, 0.0).0;
+        odd[7].x = f32::NAN;
+        odd[300].y = f32::INFINITY;
+        let _ = detect_profiles(&odd);
+        // Whatever is found, the outlier filter gives the general path's result.
+        let (pts, _) = scan(40, 100, 1.0, 0.0);
+        let mut cloud = PointCloud::new(pts);
+        cloud.points.rotate_left(17);
+        let cleaner = CleanParams::default().check().expect("valid").sor;
+        if let Some(found) = detect_profiles(&cloud.points) {
+            assert_eq!(
+                cleaner.filter_profiles(&cloud, &found).expect("filter"),
+                cleaner.filter(&cloud).expect("filter")
+            );
+        }
+    }
 
     #[test]
     fn config_takes_defaults_and_refuses_unknown_keys() {

@@ -12,9 +12,13 @@
 //! scaled by the same `k / (k + 1)`), except ties at the threshold.
 //!
 //! Two paths give bit-identical results ([`crate::neighbours`]): [`Sor::filter`] for any
-//! cloud, [`Sor::filter_profiles`] for a cloud that arrived profile by profile (faster).
+//! cloud in any order, [`Sor::filter_profiles`] for a cloud that arrived profile by
+//! profile (about as fast). Either runs on [`SorParams::threads`] threads, with the
+//! same result.
 
-use crate::neighbours::{mean_distances, mean_distances_profiles};
+use std::num::NonZeroUsize;
+
+use crate::neighbours::{MAX_POINTS, mean_distances_threads};
 use crate::{PointCloud, Profiles};
 
 /// Why a statistical outlier filter could not be made or run.
@@ -34,6 +38,14 @@ pub enum SorError {
         /// Points in the cloud.
         got: usize,
     },
+    /// The cloud has more points than the neighbour search indexes.
+    #[error("statistical outlier removal takes at most {max} points, got {got}")]
+    TooManyPoints {
+        /// Points it takes.
+        max: usize,
+        /// Points in the cloud.
+        got: usize,
+    },
     /// A point has a non-finite coordinate.
     #[error("point {0} has a non-finite coordinate")]
     NonFinite(usize),
@@ -47,11 +59,13 @@ pub enum SorError {
     },
 }
 
-/// Parameters of [`Sor`]. Defaults: `k = 10`, `std_mul = 1.0` (see [`crate::pipeline`]).
+/// Parameters of [`Sor`]. Defaults: `k = 10`, `std_mul = 1.0` (see [`crate::pipeline`]),
+/// one thread.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SorParams {
     k: usize,
     std_mul: f64,
+    threads: NonZeroUsize,
 }
 
 impl Default for SorParams {
@@ -59,6 +73,7 @@ impl Default for SorParams {
         Self {
             k: 10,
             std_mul: 1.0,
+            threads: NonZeroUsize::MIN,
         }
     }
 }
@@ -73,6 +88,12 @@ impl SorParams {
     /// Standard deviation multiplier (PCL `setStddevMulThresh`).
     pub fn std_mul(mut self, std_mul: f64) -> Self {
         self.std_mul = std_mul;
+        self
+    }
+
+    /// Threads the neighbour search runs on (the result does not depend on it).
+    pub fn threads(mut self, threads: NonZeroUsize) -> Self {
+        self.threads = threads;
         self
     }
 
@@ -118,6 +139,13 @@ impl Sor {
         self.params
     }
 
+    /// The same filter on `threads` threads.
+    pub fn with_threads(self, threads: NonZeroUsize) -> Self {
+        Self {
+            params: self.params.threads(threads),
+        }
+    }
+
     fn precheck(&self, cloud: &PointCloud) -> Result<(), SorError> {
         if let Some(i) = cloud.first_non_finite() {
             return Err(SorError::NonFinite(i));
@@ -128,17 +156,24 @@ impl Sor {
                 got: cloud.len(),
             });
         }
+        if cloud.len() > MAX_POINTS {
+            return Err(SorError::TooManyPoints {
+                max: MAX_POINTS,
+                got: cloud.len(),
+            });
+        }
         Ok(())
     }
 
-    /// Filters any cloud (k-d tree neighbour search).
+    /// Filters any cloud, in any point order.
     pub fn filter(&self, cloud: &PointCloud) -> Result<SorOutcome, SorError> {
         self.precheck(cloud)?;
-        let mean = mean_distances(&cloud.points, self.params.k);
+        let p = self.params;
+        let mean = mean_distances_threads(&cloud.points, None, p.k, p.threads);
         Ok(self.decide(cloud, mean))
     }
 
-    /// Filters a cloud organised by `profiles`: same result as [`Sor::filter`], faster.
+    /// Filters a cloud organised by `profiles`: same result as [`Sor::filter`].
     pub fn filter_profiles(
         &self,
         cloud: &PointCloud,
@@ -151,7 +186,8 @@ impl Sor {
                 cloud: cloud.len(),
             });
         }
-        let mean = mean_distances_profiles(&cloud.points, profiles, self.params.k);
+        let p = self.params;
+        let mean = mean_distances_threads(&cloud.points, Some(profiles), p.k, p.threads);
         Ok(self.decide(cloud, mean))
     }
 
@@ -299,6 +335,31 @@ mod tests {
                 "k {k}"
             );
             assert!(general.keep.iter().any(|&k| !k));
+        }
+    }
+
+    #[test]
+    fn point_order_and_threads_do_not_change_the_outcome() {
+        use rand::seq::SliceRandom;
+        let (cloud, prof) = noisy_plane(4);
+        let mut shuffled = cloud.clone();
+        shuffled.points.shuffle(&mut ChaCha8Rng::seed_from_u64(5));
+        for k in [1, 10, 25, 50] {
+            let sor = Sor::params().k(k).std_mul(0.5).check().expect("valid");
+            let one = sor.filter(&cloud).expect("filter");
+            assert_eq!(one.keep, oracle(&cloud, k, 0.5), "k {k}");
+            let two = sor.with_threads(NonZeroUsize::new(2).expect("2"));
+            assert_eq!(two.filter(&cloud).expect("filter"), one, "k {k}");
+            assert_eq!(
+                two.filter_profiles(&cloud, &prof).expect("filter"),
+                one,
+                "k {k}"
+            );
+            assert_eq!(
+                sor.filter(&shuffled).expect("filter").keep,
+                oracle(&shuffled, k, 0.5),
+                "k {k}, shuffled"
+            );
         }
     }
 
