@@ -863,6 +863,28 @@ mod tests {
     }
 
     #[test]
+    fn a_wide_roll_off_on_one_side_between_cut_ends_is_lifted() {
+        // A 12 mm window of a top 25 mm wide, one of whose part borders (y = 25) rolls off
+        // 1.5 mm wide and 0.3 mm deep, below -t/2 for its outer 0.9 mm: wider than the edge
+        // band. The other border (y = 0) does not roll (the sensor's far side), so the rolling
+        // rim is a small share, and most of the rim within 10 mm of it is the cut ends. Along
+        // its own side it dips corner to corner and rises inwards: roll-off, lifted.
+        let mut pts = Vec::new();
+        for i in 0..120 {
+            for j in 0..250 {
+                let (x, y) = (0.05 + 0.1 * i as f32, 0.05 + 0.1 * j as f32);
+                let d = 25.0 - y;
+                let roll = if d < 1.5 { -0.3 * (1.0 - d / 1.5) } else { 0.0 };
+                let texture = 0.01 * ((i + j) % 3) as f32;
+                pts.push(Point3::new(x, y, roll + texture));
+            }
+        }
+        let id = identify(&pts, None, &given(0.6)).expect("identify");
+        let defects: Vec<&Region> = id.defect_regions().collect();
+        assert!(defects.is_empty(), "{defects:?}");
+    }
+
+    #[test]
     fn a_trench_along_a_thin_wall_does_not_pull_the_plane_off_the_top() {
         // A wall top 3 mm wide and 30 mm long at z = 5 with a trench 1.6 mm wide along its
         // middle, 0.5 mm deep: half the top. The robust least-squares plane sits under the

@@ -32,7 +32,8 @@ use crate::surface::{SIDE, Surface, chamfer, whole_steps};
 pub const RIM_MM: f64 = 0.4;
 
 /// Share of the rim below `−t/4` from which the window's border is taken to roll. Under it,
-/// a dipping stretch of rim rolls only when the rim within [`BORDER_MM`] of it dips too: a
+/// a dipping stretch of rim rolls when the rim within [`BORDER_MM`] of it dips too, or when
+/// it runs along its own side of the border up to a corner or cut end and rises inwards: a
 /// collapsed edge (a few mm to about 20 mm long, a small share of a window's rim) on a border
 /// that does not roll is no roll-off profile. Over it, the window's part border rolls (its
 /// cut ends do not), and a collapsed edge is deeper than the profile measured along it all.
@@ -40,6 +41,18 @@ pub const ROLLING_SHARE: f64 = 0.25;
 
 /// Radius along the border over which a rim cell's neighbours must roll too, mm.
 pub const BORDER_MM: f64 = 10.0;
+
+/// Rim that does not dip, on each side of a dip along its border, that makes the dip a
+/// collapsed edge, mm.
+pub const BOUND_MM: f64 = 0.4;
+
+/// Least cosine between the inward normals of two rim cells on one side of the border (a
+/// corner's diagonal cells count for both sides; a cut end meets a border at a right angle).
+pub const SAME_SIDE_COS: f64 = 0.6;
+
+/// How far the ring just inside a dip must stand above the dip, in layers, for the dip to
+/// be a roll-off rising inwards rather than a trench or collapse reaching the border.
+pub const RISE_LAYERS: f64 = 0.125;
 
 /// Side of the square over which the rim's depth is averaged, mm.
 pub const SMOOTH_MM: f64 = 1.0;
@@ -89,26 +102,28 @@ impl RollOff {
         let rim_limit = whole_steps(f64::from(SIDE) * RIM_MM / cell) as u16;
         let dist = surface.dist();
         let is_rim = |c: usize| surface.occupied()[c] && dist[c] <= rim_limit;
-        let mut sum = vec![0.0f64; nu * nv];
-        let mut count = vec![0u32; nu * nv];
+        // The ring just inside the rim, as deep again: where a roll-off has risen.
+        let is_inner =
+            |c: usize| surface.occupied()[c] && dist[c] > rim_limit && dist[c] <= 2 * rim_limit;
+        let (mut sum, mut count) = (vec![0.0f64; nu * nv], vec![0.0f64; nu * nv]);
+        let (mut sum_in, mut count_in) = (vec![0.0f64; nu * nv], vec![0.0f64; nu * nv]);
         for (i, z) in z.iter().enumerate() {
             let c = surface.cell(i);
-            if let Some(z) = z
-                && is_rim(c)
-            {
-                sum[c] += f64::from(*z);
-                count[c] += 1;
+            if let Some(z) = z {
+                if is_rim(c) {
+                    sum[c] += f64::from(*z);
+                    count[c] += 1.0;
+                } else if is_inner(c) {
+                    sum_in[c] += f64::from(*z);
+                    count_in[c] += 1.0;
+                }
             }
         }
         // Averaged over a square around each rim cell: box sums by integral images.
         let r = ((SMOOTH_MM / cell / 2.0).round() as usize).max(1);
-        let sum_box = box_sum(&sum, nu, nv, r);
-        let count_box = box_sum(
-            &count.iter().map(|&n| f64::from(n)).collect::<Vec<_>>(),
-            nu,
-            nv,
-            r,
-        );
+        let (sum_box, count_box) = (box_sum(&sum, nu, nv, r), box_sum(&count, nu, nv, r));
+        let (sum_in_box, count_in_box) =
+            (box_sum(&sum_in, nu, nv, r), box_sum(&count_in, nu, nv, r));
         let rolling_depth = -f64::from(half_layer_mm) / 2.0;
         let rim_depth: Vec<(usize, f64)> = (0..nu * nv)
             .filter(|&c| is_rim(c) && count_box[c] > 0.0)
@@ -122,10 +137,20 @@ impl RollOff {
                 rolls[c] = depth < rolling_depth;
             }
         } else {
-            // Little of the rim dips: each dip must have the border around it dip too.
+            // Little of the rim dips: a dip rolls when the rim around it dips too, or when it
+            // runs up to a corner or a cut end along its own side of the border and rises
+            // inwards (a short window's stretch of part border, between long cut ends).
             let border = border_median(&rim_depth, nv, cell);
-            for (&(c, depth), &around) in rim_depth.iter().zip(&border) {
-                rolls[c] = depth < rolling_depth && around < rolling_depth;
+            let normals: Vec<[f64; 2]> = rim_depth
+                .iter()
+                .map(|&(c, _)| inward_normal(dist, nu, nv, c))
+                .collect();
+            let dips: Vec<bool> = rim_depth.iter().map(|(_, d)| *d < rolling_depth).collect();
+            let bounded = bounded_dips(&rim_depth, &normals, &dips, nv, cell);
+            let rise = f64::from(half_layer_mm) * RISE_LAYERS * 2.0;
+            for (k, &(c, depth)) in rim_depth.iter().enumerate() {
+                let rises = count_in_box[c] > 0.0 && sum_in_box[c] / count_in_box[c] > depth + rise;
+                rolls[c] = dips[k] && (border[k] < rolling_depth || (!bounded[k] && rises));
             }
         }
         let rolling_cells = rolls.iter().filter(|&&r| r).count();
@@ -231,6 +256,79 @@ fn border_median(rim: &[(usize, f64)], nv: usize, cell_mm: f64) -> Vec<f64> {
             *near.select_nth_unstable_by(mid, f64::total_cmp).1
         })
         .collect()
+}
+
+/// For each rim cell, whether the border it lies on comes back to the top's level on both
+/// sides of it within [`BORDER_MM`]: at least [`BOUND_MM`] of rim that faces the same way
+/// (inward normals within [`SAME_SIDE_COS`]) and does not dip, ahead of it and behind it
+/// along the border. A collapsed edge is such a bounded dip; a stretch of border that dips up
+/// to a corner or the window's cut end is not. Cut ends and the far side of a thin wall face
+/// another way and do not count.
+fn bounded_dips(
+    rim: &[(usize, f64)],
+    normals: &[[f64; 2]],
+    dips: &[bool],
+    nv: usize,
+    cell_mm: f64,
+) -> Vec<bool> {
+    // As in `border_median`: a stride keeps the neighbours of a cell to a few thousand.
+    let stride = (rim.len() / 4000).max(1);
+    let at = |c: usize| ((c / nv) as f64 * cell_mm, (c % nv) as f64 * cell_mm);
+    let level: Vec<(f64, f64, [f64; 2])> = rim
+        .iter()
+        .zip(normals)
+        .zip(dips)
+        .step_by(stride)
+        .filter(|(_, dip)| !**dip)
+        .map(|((&(c, _), &n), _)| {
+            let (u, v) = at(c);
+            (u, v, n)
+        })
+        .collect();
+    // The rim cells of BOUND_MM of border, the rim being RIM_MM deep.
+    let needed = (whole_steps(BOUND_MM / cell_mm) * whole_steps(RIM_MM / cell_mm) / stride as f64)
+        .ceil()
+        .max(1.0) as usize;
+    let r2 = BORDER_MM * BORDER_MM;
+    rim.iter()
+        .zip(normals)
+        .zip(dips)
+        .map(|((&(c, _), n), &dip)| {
+            if !dip || (n[0] == 0.0 && n[1] == 0.0) {
+                return true;
+            }
+            let (u, v) = at(c);
+            let tangent = [-n[1], n[0]];
+            let (mut ahead, mut behind) = (0usize, 0usize);
+            for (su, sv, sn) in &level {
+                let (du, dv) = (su - u, sv - v);
+                if du * du + dv * dv <= r2 && sn[0] * n[0] + sn[1] * n[1] >= SAME_SIDE_COS {
+                    if du * tangent[0] + dv * tangent[1] > 0.0 {
+                        ahead += 1;
+                    } else {
+                        behind += 1;
+                    }
+                }
+            }
+            ahead >= needed && behind >= needed
+        })
+        .collect()
+}
+
+/// The unit normal of cell `c` pointing away from the exterior: the gradient of the
+/// distance to the exterior over the cells beside it; `[0, 0]` where there is none (a sliver
+/// one cell wide).
+fn inward_normal(dist: &[u16], nu: usize, nv: usize, c: usize) -> [f64; 2] {
+    let (iu, iv) = (c / nv, c % nv);
+    let at = |u: usize, v: usize| f64::from(dist[u * nv + v]);
+    let gu = at((iu + 1).min(nu - 1), iv) - at(iu.saturating_sub(1), iv);
+    let gv = at(iu, (iv + 1).min(nv - 1)) - at(iu, iv.saturating_sub(1));
+    let norm = gu.hypot(gv);
+    if norm > 0.0 {
+        [gu / norm, gv / norm]
+    } else {
+        [0.0, 0.0]
+    }
 }
 
 /// Sum of `values` over the `(2r + 1)²` square around each cell of an `nu x nv` grid (clipped
