@@ -99,6 +99,10 @@ fn a_bulge_pauses_the_robot_after_it_was_scanned() -> anyhow::Result<()> {
     assert_eq!(emu["moving"], false, "{text}");
     assert_eq!(emu["laser_on"], false, "{text}");
     assert_eq!(emu["laser_power"].as_f64(), Some(0.0), "{text}");
+    // By name, from the IO table (the stock OpenLMD outputs the pause must clear).
+    for name in ["GO_FL_PotenciaLaser1", "TdoLaserOn", "TdoPStartStat"] {
+        assert_eq!(emu["outputs"][name].as_f64(), Some(0.0), "{name}: {text}");
+    }
     assert!(v["profiles"].as_u64().unwrap_or(0) > 500, "{text}");
     Ok(())
 }

@@ -9,7 +9,8 @@ use std::path::Path;
 use std::time::Duration;
 
 use layerguard_tests::{
-    Collected, Proc, Router, bin, emulator_state, free_port, http_get, metric, wait_until,
+    Collected, Proc, Router, bin, emulator_io, emulator_state, free_port, http_get, metric,
+    wait_until,
 };
 use layerguard_wire::msg::{CommandReply, Header, Motion, RobotCommand, RobotState, SafeCommand};
 use layerguard_wire::{Cell, encode, now_ns};
@@ -152,10 +153,11 @@ fn state_flows_and_a_pause_stops_the_robot_with_the_laser_outputs_off() -> anyho
 
     let reply = command(&rt, &session, &cell, &replies, &pause(42))?;
     assert!(reply.ok, "{reply:?}");
+    // The stock OpenLMD map, in order.
     assert!(
-        reply.detail.contains("86 0 0")
-            && reply.detail.contains("87 14 0")
-            && reply.detail.contains("100"),
+        reply
+            .detail
+            .contains("85 1 0: OK; 87 14 0: OK; 87 18 0: OK; 100: OK"),
         "{reply:?}"
     );
     let e = emulator_state(p.sim_link)?;
@@ -163,6 +165,15 @@ fn state_flows_and_a_pause_stops_the_robot_with_the_laser_outputs_off() -> anyho
         !e.moving && !e.laser_on && e.laser_power == 0.0,
         "read back from the emulator: {e:?}"
     );
+    let io = emulator_io(p.sim_link)?;
+    for name in [
+        "GO_FL_PotenciaLaser1",
+        "TdoLaserOn",
+        "TdoPStartStat",
+        "Do_FL_RayoLaserEnc",
+    ] {
+        assert_eq!(io.get(name), Some(&0.0), "{name} in the IO table: {io:?}");
+    }
     wait_until(
         Duration::from_secs(10),
         "robot-io to report the stop",
@@ -320,6 +331,29 @@ fn a_garbage_reply_is_an_error_and_never_acknowledged() -> anyhow::Result<()> {
 }
 
 #[test]
+fn an_io_map_that_is_not_safe_refuses_the_start_with_the_reason() -> anyhow::Result<()> {
+    let dir = tempfile::tempdir()?;
+    // The queued laser power (95) would wait behind the job; 87 14 1 switches the laser on.
+    for (map, why) in [
+        ("laser_power_zero = [\"95 1 0\"]", "queued output"),
+        ("laser_off = [\"87 14 1\"]", "can only set an output to 0"),
+    ] {
+        let cfg = dir.path().join("robot-io.toml");
+        std::fs::write(&cfg, format!("[io_map]\n{map}\n"))?;
+        let args: Vec<String> = ["--config", &cfg.display().to_string(), "--cell", "rio6"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let mut r = Proc::start("robot-io", &bin("layerguard-robot-io"), &args, dir.path())?;
+        let status = r.wait_exit(Duration::from_secs(20))?;
+        let log = r.log_text();
+        assert_eq!(status.code(), Some(2), "{log}");
+        assert!(log.contains("IO map") && log.contains(why), "{log}");
+    }
+    Ok(())
+}
+
+#[test]
 fn a_command_the_controller_refuses_is_not_acknowledged_and_the_other_steps_still_run()
 -> anyhow::Result<()> {
     let dir = tempfile::tempdir()?;
@@ -332,10 +366,11 @@ fn a_command_the_controller_refuses_is_not_acknowledged_and_the_other_steps_stil
     let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
     let cell = Cell::new("rio4")?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
-    // A laser-on output at an index the controller's table does not have: code 87 is refused.
+    // A laser-off output at an index the controller's table does not have: code 87 is
+    // refused ("87 0 BUFFER_OK").
     let table: Vec<String> = (0..30).map(|i| format!("\"Do{i}\"")).collect();
     let extra = format!(
-        "\n[io]\ndigital_outputs = [{}]\nlaser_on = \"Do29\"\n",
+        "\n[io]\ndigital_outputs = [{}]\n\n[io_map]\nlaser_off = [\"87 29 0\"]\n",
         table.join(", ")
     );
     let _rio = robot_io(&p, &router, "rio4", &extra, dir.path())?;

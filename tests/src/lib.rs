@@ -209,6 +209,35 @@ pub fn emulator_state(port: u16) -> anyhow::Result<EmulatorState> {
     })
 }
 
+/// The robot emulator's IO table by output name (digital outputs 0 or 1), asked on its sim
+/// link with `IO`.
+pub fn emulator_io(port: u16) -> anyhow::Result<std::collections::BTreeMap<String, f64>> {
+    use std::io::{BufRead, Write};
+    let mut s = TcpStream::connect(("127.0.0.1", port))?;
+    s.set_read_timeout(Some(Duration::from_secs(5)))?;
+    s.write_all(b"IO\n")?;
+    let mut reader = std::io::BufReader::new(s);
+    // Pose lines stream on; the answer comes between two of them.
+    for _ in 0..100_000 {
+        let mut line = String::new();
+        if reader.read_line(&mut line)? == 0 {
+            break;
+        }
+        if let Some(rest) = line.strip_prefix("IO ") {
+            return rest
+                .split_whitespace()
+                .map(|kv| {
+                    let (k, v) = kv
+                        .split_once('=')
+                        .ok_or_else(|| anyhow::anyhow!("{kv:?}"))?;
+                    Ok((k.to_string(), v.parse()?))
+                })
+                .collect();
+        }
+    }
+    bail!("no IO line from the sim link")
+}
+
 /// Messages of one type collected from a key by a callback subscriber.
 pub struct Collected<M> {
     items: std::sync::Arc<std::sync::Mutex<Vec<M>>>,

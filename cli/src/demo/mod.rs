@@ -81,12 +81,18 @@ struct PauseSummary {
 
 /// The robot emulator's own outputs and motion, read from its sim link: what the controller
 /// really did, not what robot-io believes.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 struct EmulatorState {
     moving: bool,
     laser_on: bool,
     laser_power: f64,
+    /// The laser outputs of the emulator's IO table by name (its answer to `IO`).
+    outputs: std::collections::BTreeMap<String, f64>,
 }
+
+/// The outputs of the IO table the summary shows: the laser power group output, the laser
+/// on and program start outputs (the stock OpenLMD map's).
+const SHOWN_OUTPUTS: [&str; 3] = ["GO_FL_PotenciaLaser1", "TdoLaserOn", "TdoPStartStat"];
 
 #[derive(Debug, Serialize)]
 struct Summary {
@@ -438,19 +444,45 @@ fn scrape_counters(children: &[Running]) -> Counters {
 /// One `POSE` line of the robot emulator's sim link: `POSE <t> x y z qw qx qy qz <moving>
 /// <laser_on> <laser_power>`.
 fn read_emulator(addr: &str) -> Option<EmulatorState> {
-    use std::io::BufRead;
-    let stream = std::net::TcpStream::connect(addr).ok()?;
+    use std::io::{BufRead, Write};
+    let mut stream = std::net::TcpStream::connect(addr).ok()?;
     stream.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
-    let mut line = String::new();
-    std::io::BufReader::new(stream).read_line(&mut line).ok()?;
-    let f: Vec<&str> = line.split_whitespace().collect();
-    if f.len() != 12 || f[0] != "POSE" {
-        return None;
+    stream.write_all(b"IO\n").ok()?;
+    let mut reader = std::io::BufReader::new(stream);
+    let (mut pose, mut io) = (None, None);
+    // The pose lines stream on; the IO answer comes between two of them.
+    for _ in 0..10_000 {
+        let mut line = String::new();
+        if reader.read_line(&mut line).ok()? == 0 {
+            break;
+        }
+        let f: Vec<&str> = line.split_whitespace().collect();
+        match f.first() {
+            Some(&"POSE") if f.len() == 12 && pose.is_none() => {
+                pose = Some(f.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+            }
+            Some(&"IO") => {
+                io = Some(
+                    f[1..]
+                        .iter()
+                        .filter_map(|kv| kv.split_once('='))
+                        .filter(|(k, _)| SHOWN_OUTPUTS.contains(k))
+                        .filter_map(|(k, v)| Some((k.to_string(), v.parse().ok()?)))
+                        .collect(),
+                )
+            }
+            _ => {}
+        }
+        if pose.is_some() && io.is_some() {
+            break;
+        }
     }
+    let f = pose?;
     Some(EmulatorState {
         moving: f[9] == "1",
         laser_on: f[10] == "1",
         laser_power: f[11].parse().ok()?,
+        outputs: io.unwrap_or_default(),
     })
 }
 
@@ -655,6 +687,14 @@ fn print_summary(s: &Summary) {
             if e.laser_on { "on" } else { "off" },
             e.laser_power
         );
+        if !e.outputs.is_empty() {
+            let io: Vec<String> = e
+                .outputs
+                .iter()
+                .map(|(k, v)| format!("{k} = {v}"))
+                .collect();
+            println!("  controller IO table {}", io.join(", "));
+        }
     }
     for a in &s.alerts {
         println!("  alert               {a}");

@@ -10,12 +10,15 @@ use layerguard_abb::client::{Backoff, ClientOptions, LoggerEvent, ReconnectingLo
 use layerguard_abb::{CommandClient, LoggerFormat, LoggerFrame};
 use nalgebra::Isometry3;
 
-/// One safe step; a pause is the three in order.
+use crate::io_map::IoMap;
+
+/// One safe step; a pause is the three in order. What each sends is the cell's IO map
+/// ([`crate::io_map`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Step {
-    /// Laser power analog output to 0.
+    /// Laser power output to 0.
     LaserPowerZero,
-    /// Laser-on digital output off.
+    /// Laser outputs off.
     LaserOff,
     /// Cancel motion.
     StopMotion,
@@ -126,24 +129,22 @@ impl StateSource for AbbState {
     }
 }
 
-/// The command socket of the RAPID servers, with the IO indices of the laser outputs.
+/// The command socket of the RAPID servers, with the cell's IO map.
 pub struct AbbCommands {
     addr: String,
     options: ClientOptions,
     client: Option<CommandClient>,
-    laser_power_ao: u8,
-    laser_on_do: u8,
+    map: IoMap,
 }
 
 impl AbbCommands {
     /// A command channel to `addr`; connection happens in [`CommandSink::keep_alive`].
-    pub fn new(addr: String, options: ClientOptions, laser_power_ao: u8, laser_on_do: u8) -> Self {
+    pub fn new(addr: String, options: ClientOptions, map: IoMap) -> Self {
         Self {
             addr,
             options,
             client: None,
-            laser_power_ao,
-            laser_on_do,
+            map,
         }
     }
 
@@ -166,27 +167,27 @@ impl AbbCommands {
 
 impl CommandSink for AbbCommands {
     async fn execute(&mut self, step: Step) -> Result<String, DriverError> {
-        let (ao, dout) = (self.laser_power_ao, self.laser_on_do);
-        let client = self.connected().await?;
-        let (result, done) = match step {
-            Step::LaserPowerZero => (
-                client.force_analog_output(ao, 0.0).await,
-                format!("86 {ao} 0: OK"),
-            ),
-            Step::LaserOff => (
-                client.force_digital_output(dout, false).await,
-                format!("87 {dout} 0: OK"),
-            ),
-            Step::StopMotion => (client.cancel_motion().await, "100: OK".to_string()),
+        let commands = match step {
+            Step::LaserPowerZero => self.map.laser_power_zero.clone(),
+            Step::LaserOff => self.map.laser_off.clone(),
+            Step::StopMotion => self.map.stop.clone(),
         };
-        match result {
-            Ok(()) => Ok(done),
-            Err(e) => {
+        let client = self.connected().await?;
+        let mut done = Vec::with_capacity(commands.len());
+        for c in &commands {
+            if let Err(e) = client.acknowledged(&c.request).await {
                 // After any error the RAPID command stream may be out of step: start afresh.
                 self.client = None;
-                Err(DriverError::Refused(e.to_string()))
+                let before = if done.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (after {})", done.join("; "))
+                };
+                return Err(DriverError::Refused(format!("{}: {e}{before}", c.text)));
             }
+            done.push(format!("{}: OK", c.text));
         }
+        Ok(done.join("; "))
     }
 
     async fn keep_alive(&mut self) -> Result<(), DriverError> {

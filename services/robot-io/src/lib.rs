@@ -8,6 +8,7 @@
 //!
 //! Layout:
 //! - [`driver`]: the two driver traits and the OpenLMD/open_abb implementation.
+//! - [`io_map`]: the commands each safe action sends, checked safe at start.
 //! - [`state`]: motion and laser state derived from frames and acknowledged commands.
 //! - [`run`]: the service. The state stream reconnects with backoff; a gap is logged and
 //!   measured (`state_gap_seconds`), and no pose is published while the stream is down, so
@@ -16,6 +17,7 @@
 //!   so a slow controller never holds up the state stream.
 
 pub mod driver;
+pub mod io_map;
 pub mod state;
 pub mod watchdog;
 
@@ -34,6 +36,7 @@ use serde::Deserialize;
 use tokio::sync::mpsc;
 
 use driver::{AbbCommands, AbbState, CommandSink, StateEvent, StateSource, Step};
+use io_map::{IoMap, IoMapConfig};
 use state::RobotView;
 use watchdog::{FailSafeConfig, Watchdog};
 
@@ -87,19 +90,18 @@ impl Default for ControllerConfig {
     }
 }
 
-/// The controller's IO tables and which outputs drive the laser (the signal names of the
-/// RAPID command server's tables: a request names an output by its index in the table).
+/// The controller's IO tables (the signal names of the RAPID command server's tables: a
+/// request names an output by its index in the table). Default: the stock OpenLMD
+/// `SERVER_command.mod`'s.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IoConfig {
+    /// Table of code 85 (force group output), in order.
+    pub group_outputs: Vec<String>,
     /// Table of code 86 (force analog output), in order.
     pub analog_outputs: Vec<String>,
     /// Table of code 87 (force digital output), in order.
     pub digital_outputs: Vec<String>,
-    /// The laser power analog output (default `AoLaserPower`).
-    pub laser_power: String,
-    /// The laser-on digital output (default `TdoLaserOn`).
-    pub laser_on: String,
     /// Laser power reported while printing before robot-io set it, 0..=1 (default 0.158:
     /// 950 W of a 6 kW source).
     pub nominal_laser_power: f32,
@@ -109,31 +111,11 @@ impl Default for IoConfig {
     fn default() -> Self {
         use layerguard_abb::io;
         Self {
+            group_outputs: io::names(&io::GROUP_OUTPUTS),
             analog_outputs: io::names(&io::ANALOG_OUTPUTS),
             digital_outputs: io::names(&io::DIGITAL_OUTPUTS),
-            laser_power: io::LASER_POWER.into(),
-            laser_on: io::LASER_ON.into(),
             nominal_laser_power: 0.158,
         }
-    }
-}
-
-impl IoConfig {
-    /// Indices of the laser power and laser-on outputs in their tables.
-    pub fn indices(&self) -> anyhow::Result<(u8, u8)> {
-        let find = |table: &[String], name: &str, what: &str| {
-            table
-                .iter()
-                .position(|s| s == name)
-                .and_then(|i| u8::try_from(i).ok())
-                .with_context(|| {
-                    format!("io.{what} = {name:?} is not in its output table {table:?}")
-                })
-        };
-        Ok((
-            find(&self.analog_outputs, &self.laser_power, "laser_power")?,
-            find(&self.digital_outputs, &self.laser_on, "laser_on")?,
-        ))
     }
 }
 
@@ -147,6 +129,8 @@ pub struct Config {
     pub controller: ControllerConfig,
     /// Its IO tables.
     pub io: IoConfig,
+    /// The commands of each safe action (default: the stock OpenLMD map).
+    pub io_map: IoMapConfig,
     /// Robot, positioner, work object and tool: `T_T^W` is computed from the joints with it.
     /// Default [`Cell::beam_down`], the simulated cell's.
     pub cell: Cell,
@@ -160,6 +144,7 @@ impl Default for Config {
             runtime: RuntimeConfig::default(),
             controller: ControllerConfig::default(),
             io: IoConfig::default(),
+            io_map: IoMapConfig::default(),
             cell: Cell::beam_down(),
             fail_safe: FailSafeConfig::default(),
         }
@@ -169,6 +154,12 @@ impl Default for Config {
 impl HasRuntime for Config {
     fn runtime_mut(&mut self) -> &mut RuntimeConfig {
         &mut self.runtime
+    }
+
+    fn check(&self) -> anyhow::Result<()> {
+        IoMap::new(&self.io_map, &self.io)
+            .map(drop)
+            .context("the IO map is refused")
     }
 }
 
@@ -194,7 +185,18 @@ struct Executed {
 /// Runs the service until shutdown.
 pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
     let c = &cfg.controller;
-    let (ao, dout) = cfg.io.indices()?;
+    let io_map = IoMap::new(&cfg.io_map, &cfg.io).context("the IO map is refused")?;
+    for (action, commands) in [
+        ("laser power 0", &io_map.laser_power_zero),
+        ("laser off", &io_map.laser_off),
+        ("stop", &io_map.stop),
+    ] {
+        let each: Vec<String> = commands
+            .iter()
+            .map(|c| format!("{} ({})", c.text, c.target))
+            .collect();
+        tracing::info!("Safe action {action}: {}.", each.join(", "));
+    }
     let backoff = Backoff {
         initial: Duration::from_millis(c.backoff_initial_ms),
         max: Duration::from_millis(c.backoff_max_ms),
@@ -209,12 +211,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         backoff,
         options.connect_timeout,
     );
-    let sink = AbbCommands::new(
-        format!("{}:{}", c.address, c.command_port),
-        options,
-        ao,
-        dout,
-    );
+    let sink = AbbCommands::new(format!("{}:{}", c.address, c.command_port), options, io_map);
     let fixed_axes = PositionerAxes::from_degrees(c.positioner_deg[0], c.positioner_deg[1])?;
     let stale_after = Duration::from_millis(c.stale_after_ms);
 
@@ -518,5 +515,32 @@ mod config_file_tests {
             .join("../../deploy/config/robot-io.toml");
         let cfg: Config = layerguard_runtime::load_toml(Some(&path)).expect("deploy config parses");
         assert_eq!(cfg.runtime.cell, "cell-1");
+        // It spells out the stock map, which is the default.
+        assert_eq!(cfg.io_map, IoMapConfig::default());
+        assert_eq!(cfg.io.group_outputs, Config::default().io.group_outputs);
+        IoMap::new(&cfg.io_map, &cfg.io).expect("the shipped map is safe");
+    }
+
+    #[test]
+    fn the_commented_second_map_is_safe_for_its_tables() {
+        // The example for a cell wired like the first emulator, uncommented.
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../deploy/config/robot-io.toml");
+        let text = std::fs::read_to_string(path).expect("read");
+        let start = text
+            .find("# A cell wired like layerguard's first emulator")
+            .expect("the second example");
+        let example: String = text[start..]
+            .lines()
+            .skip(2)
+            .take_while(|l| l.starts_with("# "))
+            .map(|l| format!("{}\n", &l[2..]))
+            .collect();
+        let dir = tempfile::tempdir().expect("tempdir");
+        let file = dir.path().join("second.toml");
+        std::fs::write(&file, example).expect("write");
+        let cfg: Config = layerguard_runtime::load_toml(Some(&file)).expect("the example parses");
+        let map = IoMap::new(&cfg.io_map, &cfg.io).expect("safe");
+        assert_eq!(map.laser_power_zero[0].target, "AoLaserPower");
     }
 }

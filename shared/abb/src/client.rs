@@ -281,6 +281,16 @@ impl CommandClient {
         self.done(&Request::SetSpeed(speed)).await
     }
 
+    /// Forces group output `index` of the module's table to `value` (code 85).
+    pub async fn force_group_output(&mut self, index: u8, value: u32) -> Result<(), ClientError> {
+        self.done(&Request::ForceGroupOutput { index, value }).await
+    }
+
+    /// Sends any request answered by a plain acknowledgement (outputs, cancel motion).
+    pub async fn acknowledged(&mut self, request: &Request) -> Result<(), ClientError> {
+        self.done(request).await
+    }
+
     /// Forces analog output `index` of the module's table to `value` (code 86).
     pub async fn force_analog_output(&mut self, index: u8, value: f64) -> Result<(), ClientError> {
         self.done(&Request::ForceAnalogOutput { index, value })

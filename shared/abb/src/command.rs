@@ -35,6 +35,8 @@ pub mod code {
     pub const SET_WORK_OBJECT: u16 = 7;
     /// Set the speed data used by later moves.
     pub const SET_SPEED: u16 = 8;
+    /// Force a group output now (`SetGO`).
+    pub const FORCE_GROUP_OUTPUT: u16 = 85;
     /// Force an analog output now (`SetAO`).
     pub const FORCE_ANALOG_OUTPUT: u16 = 86;
     /// Force a digital output now (`SetDO`).
@@ -85,6 +87,13 @@ pub enum Request {
     SetWorkObject(Isometry3<f64>),
     /// `8 v_tcp v_ori v_leax v_reax #`.
     SetSpeed(Speed),
+    /// `85 index value #`: force the group output at `index` of the module's table.
+    ForceGroupOutput {
+        /// Position in the `CASE` table of code 85.
+        index: u8,
+        /// The group's value, an unsigned integer of its bits.
+        value: u32,
+    },
     /// `86 index value #`: force the analog output at `index` of the module's table.
     ForceAnalogOutput {
         /// Position in the `CASE` table of code 86.
@@ -136,6 +145,7 @@ impl Request {
             Request::SetTool(_) => code::SET_TOOL,
             Request::SetWorkObject(_) => code::SET_WORK_OBJECT,
             Request::SetSpeed(_) => code::SET_SPEED,
+            Request::ForceGroupOutput { .. } => code::FORCE_GROUP_OUTPUT,
             Request::ForceAnalogOutput { .. } => code::FORCE_ANALOG_OUTPUT,
             Request::ForceDigitalOutput { .. } => code::FORCE_DIGITAL_OUTPUT,
             Request::CancelMotion => code::CANCEL_MOTION,
@@ -183,6 +193,10 @@ impl Request {
                 push(s.linear_external_mm_s, 3, "v_leax")?;
                 push(s.rotational_external_deg_s, 3, "v_reax")?;
             }
+            Request::ForceGroupOutput { index, value } => {
+                push(f64::from(*index), 0, "index")?;
+                push(f64::from(*value), 0, "value")?;
+            }
             Request::ForceAnalogOutput { index, value } => {
                 push(f64::from(*index), 0, "index")?;
                 push(*value, 4, "value")?;
@@ -223,7 +237,7 @@ impl fmt::Debug for RawBytes {
 /// A successful reply.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Reply {
-    /// `"<code> 1 "` (or `"<code> 1 BUFFER_OK"` for 86/87): done.
+    /// `"<code> 1 "` (or `"<code> 1 BUFFER_OK"` for 85/86/87): done.
     Done,
     /// `"4 1 j1 … j6"`.
     Joints(JointsDeg),
@@ -352,7 +366,9 @@ pub fn parse_reply(request: &Request, bytes: &[u8]) -> Option<Result<Reply, Repl
                 malformed("text after an acknowledgement")
             }
         }
-        Request::ForceAnalogOutput { .. } | Request::ForceDigitalOutput { .. } => match extra {
+        Request::ForceGroupOutput { .. }
+        | Request::ForceAnalogOutput { .. }
+        | Request::ForceDigitalOutput { .. } => match extra {
             "BUFFER_OK" => Some(Ok(Reply::Done)),
             "BUFFER_FULL" => Some(Err(ReplyError::BufferFull { code, raw: raw() })),
             e if "BUFFER_OK".starts_with(e) || "BUFFER_FULL".starts_with(e) => None,

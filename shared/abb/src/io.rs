@@ -1,12 +1,24 @@
-//! The IO tables of OpenLMD's `SERVER_command.mod`: force analog output (86) and force
-//! digital output (87) name an output by its index in these lists (aimen
-//! `SERVER_command.mod`, the `CASE params{1}` of each instruction). The controller side
-//! (the emulator) and the client side (robot-io) both start from them.
+//! The IO tables of the stock OpenLMD `SERVER_command.mod` (openlmd/aimen,
+//! `aimen_driver/rapid/`, commit e8d27efa): force group output (85), force analog output
+//! (86) and force digital output (87) name an output by its index, the `CASE` of
+//! `TEST params{1}` in each instruction (0-based). The queued forms 95, 96 and 97 use the
+//! same tables. The controller side (the emulator) and the client side (robot-io) both start
+//! from them; the signal types are those of the module's `EIO.cfg`.
 
-/// Analog outputs of code 86, in index order.
-pub const ANALOG_OUTPUTS: [&str; 2] = ["AoLaserPower", "AoGTV_ExternMassflow"];
+/// Group outputs of codes 85 and 95, in index order. `GO_FL_PotenciaLaser1` (16 bits on
+/// the laser's FL015 Profibus unit) is the laser power.
+pub const GROUP_OUTPUTS: [&str; 4] = [
+    "GO_FL_Programa",
+    "GO_FL_PotenciaLaser1",
+    "GoTPSJobL",
+    "TGOPROGRAM_No",
+];
 
-/// Digital outputs of code 87, in index order.
+/// Analog outputs of codes 86 and 96, in index order: the powder feeder's disk and mass
+/// flow (GTV unit), 0–100 logical.
+pub const ANALOG_OUTPUTS: [&str; 2] = ["AoGTV_ExternDisk", "AoGTV_ExternMassflow"];
+
+/// Digital outputs of codes 87 and 97, in index order.
 pub const DIGITAL_OUTPUTS: [&str; 19] = [
     "doGTV_StartExtern",
     "doGTV_Stop",
@@ -29,11 +41,20 @@ pub const DIGITAL_OUTPUTS: [&str; 19] = [
     "TdoPStartStat",
 ];
 
-/// The laser power analog output.
-pub const LASER_POWER: &str = "AoLaserPower";
+/// The laser power group output.
+pub const LASER_POWER: &str = "GO_FL_PotenciaLaser1";
 
-/// The laser-on digital output.
+/// The laser-on digital output (the Trudisk's laser on).
 pub const LASER_ON: &str = "TdoLaserOn";
+
+/// The laser's program start digital output, set with the beam by `TriggL` moves.
+pub const LASER_START: &str = "TdoPStartStat";
+
+/// The laser trigger signal the motion task drives (`TriggL`), outside the 87 table.
+pub const LASER_TRIGGER: &str = "Do_FL_RayoLaserEnc";
+
+/// Full scale of a 16-bit group output.
+pub const GROUP_FULL_SCALE: f64 = 65535.0;
 
 /// The tables as owned strings, for config defaults.
 pub fn names(list: &[&str]) -> Vec<String> {

@@ -164,6 +164,14 @@ pub enum Command {
         /// degrees.
         zone_ori: f32,
     },
+    /// 85, two parameters: the group output's table index and value (`SetGO` of the value
+    /// as sent). The module checks the motion buffer first, then the index.
+    ForceGroupOutput {
+        /// `params{1}`.
+        index: f32,
+        /// `params{2}`.
+        value: f32,
+    },
     /// 86, two parameters: the output's table index and value. The module checks the
     /// motion buffer first, then the index (`DEFAULT` is an illegal output code).
     ForceAnalogOutput {
@@ -205,14 +213,13 @@ pub enum Command {
 
 /// Codes of `SERVER_command.mod` with the parameter counts they take, that
 /// [`Command`] does not model.
-const UNMODELLED: [(u16, usize); 10] = [
+const UNMODELLED: [(u16, usize); 9] = [
     (1, 7),
     (10, 7),
     (11, 8),
     (12, 3),
     (93, 2),
     (94, 1),
-    (85, 2),
     (95, 2),
     (96, 2),
     (97, 2),
@@ -256,6 +263,10 @@ impl Command {
                 pzone_tcp: p[1],
                 pzone_ori: p[2],
                 zone_ori: p[3],
+            },
+            (85, 2) => Command::ForceGroupOutput {
+                index: p[0],
+                value: p[1],
             },
             (86, 2) => Command::ForceAnalogOutput {
                 index: p[0],

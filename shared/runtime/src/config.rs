@@ -146,6 +146,12 @@ impl RuntimeConfig {
 pub trait HasRuntime {
     /// The section.
     fn runtime_mut(&mut self) -> &mut RuntimeConfig;
+
+    /// Checks what the file's types cannot say (a service's own rules); an error refuses
+    /// the start with exit code 2, before anything is opened.
+    fn check(&self) -> anyhow::Result<()> {
+        Ok(())
+    }
 }
 
 /// Why a config file could not be loaded.

@@ -71,6 +71,11 @@ where
         }
     };
     config.runtime_mut().apply(&args);
+    if let Err(e) = config.check() {
+        eprintln!("error: {e:#}");
+        tracing::error!("Refusing to start: {e:#}");
+        return ExitCode::from(2);
+    }
     let cell = match Cell::new(&config.runtime_mut().cell) {
         Ok(c) => c,
         Err(e) => {

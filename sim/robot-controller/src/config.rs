@@ -163,24 +163,25 @@ impl Default for SimLinkConfig {
     }
 }
 
-/// The output tables of codes 86 (analog) and 87 (digital): the position in the list
-/// is the index a request names.
+/// The output tables of codes 85 (group), 86 (analog) and 87 (digital): the position in
+/// the list is the index a request names. Default: the stock OpenLMD `SERVER_command.mod`'s
+/// (`layerguard_abb::io`), the laser power on the group output `GO_FL_PotenciaLaser1`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IoConfig {
-    /// Analog outputs. Default `["AoLaserPower", "AoGTV_ExternMassflow"]`: OpenLMD's
-    /// table with entry 0 (`AoGTV_ExternDisk`) given to the laser power, as in the paper's
-    /// cell where the power is an analog signal.
+    /// Group outputs (codes 85, 95).
+    pub group_outputs: Vec<String>,
+    /// Analog outputs (codes 86, 96): the powder feeder's disk and mass flow by default.
     pub analog_outputs: Vec<String>,
-    /// Digital outputs. Default: OpenLMD's nineteen (`SERVER_command.mod`, code 87),
-    /// `TdoLaserOn` at 14.
+    /// Digital outputs (codes 87, 97). Default: OpenLMD's nineteen, `TdoLaserOn` at 14,
+    /// `TdoPStartStat` at 18.
     pub digital_outputs: Vec<String>,
-    /// The analog output that sets the laser power. Default `AoLaserPower`.
+    /// The group or analog output that sets the laser power. Default
+    /// `GO_FL_PotenciaLaser1`.
     pub laser_power: String,
     /// The digital output that switches the laser on. Default `TdoLaserOn`.
     pub laser_on: String,
-    /// The laser power output's value at full power (its logical maximum). Default 10
-    /// (a 0–10 V signal).
+    /// The laser power output's value at full power. Default 65535 (a 16-bit group).
     pub laser_power_full_scale: f64,
 }
 
@@ -188,11 +189,12 @@ impl Default for IoConfig {
     fn default() -> Self {
         use layerguard_abb::io;
         IoConfig {
+            group_outputs: io::names(&io::GROUP_OUTPUTS),
             analog_outputs: io::names(&io::ANALOG_OUTPUTS),
             digital_outputs: io::names(&io::DIGITAL_OUTPUTS),
             laser_power: io::LASER_POWER.into(),
             laser_on: io::LASER_ON.into(),
-            laser_power_full_scale: 10.0,
+            laser_power_full_scale: io::GROUP_FULL_SCALE,
         }
     }
 }
@@ -218,9 +220,9 @@ pub struct JobConfig {
     pub start: JobStart,
     /// Wait after the start event, ms. Default 0.
     pub start_delay_ms: u64,
-    /// The laser power output's value while printing, in [0, full scale]. Default 1.58:
-    /// 950 W (the middle of the paper's Table 2, 850–1050 W) of a 6 kW source on a
-    /// 0–10 V signal.
+    /// The laser power output's value while printing, in [0, full scale]. Default 10355:
+    /// 950 W (the middle of the paper's Table 2, 850–1050 W) of a 6 kW source on the
+    /// 16-bit group output.
     pub laser_power: f64,
     /// The scene file (`layerguard_synth::SceneConfig`, as in `deploy/sim/`) whose part
     /// and `[path]` table give the raster; relative to this config file. Default: none,
@@ -234,7 +236,7 @@ impl Default for JobConfig {
         JobConfig {
             start: JobStart::OnCommandClient,
             start_delay_ms: 0,
-            laser_power: 1.58,
+            laser_power: 10355.0,
             scene: None,
         }
     }
@@ -323,12 +325,18 @@ impl Config {
             in_range("positioner_deg", v, -1.0e5, 1.0e5)?;
         }
         let io = &self.io;
+        names_ok("io.group_outputs", &io.group_outputs)?;
         names_ok("io.analog_outputs", &io.analog_outputs)?;
         names_ok("io.digital_outputs", &io.digital_outputs)?;
-        if !io.analog_outputs.contains(&io.laser_power) {
+        if !io.analog_outputs.contains(&io.laser_power)
+            && !io.group_outputs.contains(&io.laser_power)
+        {
             return Err(ConfigError::Invalid {
                 field: "io.laser_power",
-                reason: format!("{} is not in io.analog_outputs", io.laser_power),
+                reason: format!(
+                    "{} is in neither io.group_outputs nor io.analog_outputs",
+                    io.laser_power
+                ),
             });
         }
         if !io.digital_outputs.contains(&io.laser_on) {
@@ -372,6 +380,7 @@ mod tests {
         assert_eq!(config.logger.period_ms(), 20);
         assert_eq!(config.io.digital_outputs[14], "TdoLaserOn");
         assert_eq!(config.io.digital_outputs[18], "TdoPStartStat");
+        assert_eq!(config.io.group_outputs[1], "GO_FL_PotenciaLaser1");
     }
 
     #[test]
@@ -414,7 +423,7 @@ mod tests {
                 "[io]\nanalog_outputs = [\"A\", \"A\"]\nlaser_power = \"A\"\n",
                 "io.analog_outputs",
             ),
-            ("[job]\nlaser_power = 11.0\n", "job.laser_power"),
+            ("[job]\nlaser_power = 70000.0\n", "job.laser_power"),
             ("[logger]\nformat = \"binary\"\n", "binary"),
             ("[sim_link]\nperiod_us = 10\n", "sim_link.period_us"),
         ] {

@@ -125,6 +125,8 @@ pub enum Action {
 pub struct Snapshot {
     /// The latest sample.
     pub sample: Sample,
+    /// Every group output by name.
+    pub group: BTreeMap<String, f64>,
     /// Every analog output by name.
     pub analog: BTreeMap<String, f64>,
     /// Every digital output by name.
@@ -150,6 +152,7 @@ pub struct Controller {
     io_config: IoConfig,
     job_laser_power: f64,
     parser: MessageParser,
+    group: BTreeMap<String, f64>,
     analog: BTreeMap<String, f64>,
     digital: BTreeMap<String, bool>,
     tool: Isometry3<f64>,
@@ -176,6 +179,7 @@ impl Controller {
         let cell = config.cell.clone();
         let joints = check_reachable(&cell, &axes, &path)?;
         let io = &config.io;
+        let group = io.group_outputs.iter().map(|n| (n.clone(), 0.0)).collect();
         let analog = io.analog_outputs.iter().map(|n| (n.clone(), 0.0)).collect();
         let mut digital: BTreeMap<String, bool> = io
             .digital_outputs
@@ -183,7 +187,7 @@ impl Controller {
             .map(|n| (n.clone(), false))
             .collect();
         // The laser trigger signal the motion task drives, outside the 87 table.
-        digital.insert("Do_FL_RayoLaserEnc".into(), false);
+        digital.insert(layerguard_abb::io::LASER_TRIGGER.into(), false);
         let work_object = cell.workpiece_in_world(&axes);
         let tcp_in_workpiece = cell.tcp_in_workpiece(&joints, &axes);
         Ok(Controller {
@@ -194,6 +198,7 @@ impl Controller {
             io_config: io.clone(),
             job_laser_power: config.job.laser_power,
             parser: MessageParser::new(),
+            group,
             analog,
             digital,
             work_object,
@@ -226,18 +231,14 @@ impl Controller {
         self.phase
     }
 
-    /// The print program starts: laser power and laser on, then the path. Only from
-    /// [`Phase::Waiting`].
+    /// The print program starts: laser power and laser on, the beam triggered
+    /// (`TdoPStartStat`, `Do_FL_RayoLaserEnc`, as a `TriggL` move sets them), then the path.
+    /// Only from [`Phase::Waiting`].
     pub fn start_job(&mut self, now: Instant) {
         if self.phase != Phase::Waiting {
             return;
         }
-        let (power, on) = (
-            self.io_config.laser_power.clone(),
-            self.io_config.laser_on.clone(),
-        );
-        self.analog.insert(power, self.job_laser_power);
-        self.digital.insert(on, true);
+        self.set_laser(self.job_laser_power, true);
         self.phase = Phase::Running;
         self.started = Some(now);
         self.changes += 1;
@@ -260,12 +261,7 @@ impl Controller {
         }
         if self.phase == Phase::Running && self.path_time(now) >= self.path.duration() {
             self.phase = Phase::Done;
-            let (power, on) = (
-                self.io_config.laser_power.clone(),
-                self.io_config.laser_on.clone(),
-            );
-            self.analog.insert(power, 0.0);
-            self.digital.insert(on, false);
+            self.set_laser(0.0, false);
             self.changes += 1;
         }
         let moved = self.phase == Phase::Running || self.last.phase == Phase::Running;
@@ -299,10 +295,33 @@ impl Controller {
         self.digital.get(name).copied().unwrap_or(false)
     }
 
+    /// The laser power output (in the group or the analog table), the laser-on output and
+    /// the beam's trigger outputs.
+    fn set_laser(&mut self, power: f64, on: bool) {
+        let name = self.io_config.laser_power.clone();
+        match self.group.get_mut(&name) {
+            Some(v) => *v = power,
+            None => {
+                self.analog.insert(name, power);
+            }
+        }
+        self.digital.insert(self.io_config.laser_on.clone(), on);
+        for name in [
+            layerguard_abb::io::LASER_START,
+            layerguard_abb::io::LASER_TRIGGER,
+        ] {
+            if self.digital.contains_key(name) {
+                self.digital.insert(name.into(), on);
+            }
+        }
+    }
+
     fn laser_power_fraction(&self) -> f64 {
+        let name = &self.io_config.laser_power;
         let value = self
-            .analog
-            .get(&self.io_config.laser_power)
+            .group
+            .get(name)
+            .or_else(|| self.analog.get(name))
             .copied()
             .unwrap_or(0.0);
         (value / self.io_config.laser_power_full_scale).clamp(0.0, 1.0)
@@ -371,6 +390,15 @@ impl Controller {
                 ),
             },
             Command::SetSpeed { tcp, ori, .. } => self.speed = (tcp, ori),
+            Command::ForceGroupOutput { index, value } => {
+                extra = "BUFFER_OK".into();
+                match table_entry(&self.io_config.group_outputs, index) {
+                    Some(name) => {
+                        self.group.insert(name, f64::from(value));
+                    }
+                    None => ok = false,
+                }
+            }
             Command::ForceAnalogOutput { index, value } => {
                 // The buffer check comes first and the emulator's buffer is always empty.
                 extra = "BUFFER_OK".into();
@@ -430,6 +458,7 @@ impl Controller {
     pub fn snapshot(&self) -> Snapshot {
         Snapshot {
             sample: self.last,
+            group: self.group.clone(),
             analog: self.analog.clone(),
             digital: self.digital.clone(),
             tool: self.tool,
@@ -512,6 +541,9 @@ mod tests {
         assert_eq!(reply(&mut c, "86 0.5 1.5 #", t0), "86 0 BUFFER_OK");
         assert_eq!(reply(&mut c, "87 14 1 #", t0), "87 1 BUFFER_OK");
         assert_eq!(reply(&mut c, "87 19 1 #", t0), "87 0 BUFFER_OK");
+        assert_eq!(reply(&mut c, "85 1 4000 #", t0), "85 1 BUFFER_OK");
+        assert_eq!(reply(&mut c, "85 4 1 #", t0), "85 0 BUFFER_OK");
+        assert_eq!(reply(&mut c, "85 1 #", t0), "85 0 ");
         assert_eq!(reply(&mut c, "8 25 50 50 100 #", t0), "8 1 ");
         assert_eq!(reply(&mut c, "100 #", t0), "100 1 ");
         // A move: the module would buffer it; the emulator refuses what it does not model.
@@ -519,7 +551,8 @@ mod tests {
         // Corrupt: the previous code, refused.
         assert_eq!(reply(&mut c, "garbage", t0), "1 0 ");
         let s = c.snapshot();
-        assert_eq!(s.analog["AoLaserPower"], 1.5);
+        assert_eq!(s.analog["AoGTV_ExternDisk"], 1.5);
+        assert_eq!(s.group["GO_FL_PotenciaLaser1"], 4000.0);
         assert!(s.digital["TdoLaserOn"]);
         assert_eq!(s.speed, (25.0, 50.0));
         assert_eq!(c.handle(b"99 #", t0), Action::Drop);
@@ -572,7 +605,10 @@ mod tests {
         c.start_job(t0);
         let mid = c.sample(t0 + Duration::from_secs_f64(3.3));
         assert!(mid.moving() && mid.laser_on);
-        assert!((mid.laser_power - 0.158).abs() < 1e-12);
+        assert!((mid.laser_power - 0.158).abs() < 1e-4);
+        let io = c.snapshot();
+        assert_eq!(io.group["GO_FL_PotenciaLaser1"], 10355.0);
+        assert!(io.digital["TdoPStartStat"] && io.digital["Do_FL_RayoLaserEnc"]);
         // FK of the IK joints is the path pose.
         let target = path.pose_at(3.3);
         assert!(
@@ -582,6 +618,7 @@ mod tests {
         let end = c.sample(t0 + Duration::from_secs_f64(path.duration() + 0.01));
         assert_eq!(end.phase, Phase::Done);
         assert!(!end.laser_on && end.laser_power == 0.0);
+        assert!(!c.snapshot().digital["TdoPStartStat"]);
         let last = path.pose_at(path.duration());
         assert!((end.tcp_in_workpiece.translation.vector - last.translation.vector).norm() < 1e-6);
     }
@@ -600,13 +637,19 @@ mod tests {
         assert_eq!(later.tcp_in_workpiece, before.tcp_in_workpiece);
         assert_eq!(later.joints, before.joints);
         // Cancel does not switch the laser off (the module's trap leaves TdoLaserOn and
-        // the analog outputs); the commands do.
+        // the group and analog outputs); the commands do.
         assert!(later.laser_on && later.laser_power > 0.0);
         assert!(!c.snapshot().digital["TdoPStartStat"]);
+        // The old map's analog 0 is the powder disk on a stock controller: the power stays.
         assert_eq!(reply(&mut c, "86 0 0 #", t1), "86 1 BUFFER_OK");
+        assert!(c.sample(t1 + Duration::from_millis(5500)).laser_power > 0.0);
+        // The stock map's.
+        assert_eq!(reply(&mut c, "85 1 0 #", t1), "85 1 BUFFER_OK");
         assert_eq!(reply(&mut c, "87 14 0 #", t1), "87 1 BUFFER_OK");
+        assert_eq!(reply(&mut c, "87 18 0 #", t1), "87 1 BUFFER_OK");
         let off = c.sample(t1 + Duration::from_secs(6));
         assert!(!off.laser_on && off.laser_power == 0.0);
+        assert_eq!(c.snapshot().group["GO_FL_PotenciaLaser1"], 0.0);
         // A cancelled job does not restart.
         c.start_job(t1);
         assert_eq!(

@@ -27,12 +27,14 @@
 //! # The job
 //!
 //! The emulated print program: when the job starts (`job.start`: on the first command
-//! client by default), it sets the laser power output (`io.laser_power`, to
-//! `job.laser_power`) and the laser-on output (`io.laser_on`), then moves the TCP along
+//! client by default), it sets the laser power output (`io.laser_power`, by default the
+//! group output `GO_FL_PotenciaLaser1`, to `job.laser_power`), the laser-on output
+//! (`io.laser_on`, `TdoLaserOn`) and the beam's trigger outputs (`TdoPStartStat`,
+//! `Do_FL_RayoLaserEnc`, as a `TriggL` move does), then moves the TCP along
 //! the `layerguard_synth` raster over the top of the part of the scene file `job.scene`
 //! (the same scene files, `deploy/sim/*.toml`, as the profiler emulator's; its `[path]`
 //! table sets the speed: 25 mm/s by default, the paper's Table 2 print speed being
-//! 20–30 mm/s), and at the end sets both outputs to 0. Every instant the
+//! 20–30 mm/s), and at the end sets them all back to 0. Every instant the
 //! joints are the inverse kinematics of the path pose on the `layerguard-geometry` IRB
 //! 4400 and IRBP A cell (seeded by the previous joints; the whole path is checked
 //! reachable before the emulator starts), and every pose reported is the forward
@@ -42,7 +44,7 @@
 //! the logger keeps sending the same joints, the sim link keeps streaming that pose with
 //! `moving 0`. As in the module, cancel resets the laser trigger outputs (`TdoPStartStat`,
 //! `Do_FL_RayoLaserEnc`, …) but not the analog outputs or `TdoLaserOn`: the laser power
-//! and laser-on outputs follow the commands (86, 87). Deviation: the robot stops at once,
+//! and laser-on outputs follow the commands (85, 86, 87). Deviation: the robot stops at once,
 //! without the real controller's braking distance.
 //!
 //! Set tool and set work object change what get cartesian (and the text logger) report,
@@ -74,6 +76,13 @@
 //! closes it. A client connecting later gets that final pose line and `END` at once.
 //! After a cancel there is no `END`: the stopped pose keeps streaming. A client too slow
 //! for the stream loses the oldest lines (logged), never the connection.
+//!
+//! A client that sends `IO\n` gets, between two pose lines, the whole IO table as it is
+//! now, every group, analog and digital output by its `EIO.cfg` name (digital as 0 or 1):
+//!
+//! ```text
+//! IO GO_FL_Programa=0 GO_FL_PotenciaLaser1=10355 … AoGTV_ExternDisk=0 … TdoLaserOn=1 TdoPStartStat=1\n
+//! ```
 //!
 //! # Layout
 //!

@@ -534,14 +534,54 @@ async fn sim_link_server(
         };
         // Subscribe before looking at the end, so no END falls between the two.
         let rx = lines.subscribe();
-        clients.spawn(sim_link_client(stream, rx, shared.end(), stop.clone()));
+        clients.spawn(sim_link_client(
+            stream,
+            rx,
+            shared.clone(),
+            shared.end(),
+            stop.clone(),
+        ));
     }
     clients.shutdown().await;
+}
+
+/// The controller's IO table as one sim link line: `IO <name>=<value> …`, every group,
+/// analog and digital output (digital as 0 or 1), the answer to a client's `IO` request.
+fn io_line(shared: &Shared) -> String {
+    let snap = shared.with(|c| c.snapshot());
+    let mut line = String::from("IO");
+    for (name, v) in snap.group.iter().chain(&snap.analog) {
+        line.push_str(&format!(" {name}={v}"));
+    }
+    for (name, on) in &snap.digital {
+        line.push_str(&format!(" {name}={}", u8::from(*on)));
+    }
+    line.push('\n');
+    line
+}
+
+/// What a client sent: `false` when it closed. An `IO` request is answered on `stream`
+/// between two whole lines.
+async fn client_request(
+    stream: &mut TcpStream,
+    read: std::io::Result<usize>,
+    buf: &[u8],
+    shared: &Shared,
+) -> bool {
+    let Ok(n) = read else { return false };
+    if n == 0 {
+        return false;
+    }
+    if buf[..n].windows(2).any(|w| w == b"IO") {
+        return stream.write_all(io_line(shared).as_bytes()).await.is_ok();
+    }
+    true
 }
 
 async fn sim_link_client(
     mut stream: TcpStream,
     mut rx: broadcast::Receiver<Arc<str>>,
+    shared: Arc<Shared>,
     ended: Option<(Arc<str>, Arc<str>)>,
     mut stop: watch::Receiver<bool>,
 ) {
@@ -551,13 +591,20 @@ async fn sim_link_client(
         if stream.write_all(last.as_bytes()).await.is_ok()
             && stream.write_all(end.as_bytes()).await.is_ok()
         {
-            hold_open(&mut stream, &mut stop).await;
+            hold_open(&mut stream, &shared, &mut stop).await;
         }
         return;
     }
+    let mut buf = [0u8; 64];
     loop {
         let line = tokio::select! {
             r = rx.recv() => r,
+            r = stream.read(&mut buf) => {
+                if client_request(&mut stream, r, &buf, &shared).await {
+                    continue;
+                }
+                return;
+            }
             () = stopped(&mut stop) => return,
         };
         match line {
@@ -566,7 +613,7 @@ async fn sim_link_client(
                     return;
                 }
                 if line.starts_with("END") {
-                    hold_open(&mut stream, &mut stop).await;
+                    hold_open(&mut stream, &shared, &mut stop).await;
                     return;
                 }
             }
@@ -578,12 +625,13 @@ async fn sim_link_client(
     }
 }
 
-/// After `END` the link stays up (the last pose holds) until the client closes it.
-async fn hold_open(stream: &mut TcpStream, stop: &mut watch::Receiver<bool>) {
+/// After `END` the link stays up (the last pose holds) until the client closes it; `IO`
+/// requests are still answered.
+async fn hold_open(stream: &mut TcpStream, shared: &Shared, stop: &mut watch::Receiver<bool>) {
     let mut buf = [0u8; 64];
     loop {
         tokio::select! {
-            r = stream.read(&mut buf) => if !matches!(r, Ok(n) if n > 0) { return },
+            r = stream.read(&mut buf) => if !client_request(stream, r, &buf, shared).await { return },
             () = stopped(stop) => return,
         }
     }

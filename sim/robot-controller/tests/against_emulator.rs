@@ -135,6 +135,10 @@ async fn every_request_against_the_emulator() {
         .await
         .unwrap()
         .unwrap();
+    timeout(LIMIT, robot.force_group_output(1, 16384))
+        .await
+        .unwrap()
+        .unwrap();
     timeout(LIMIT, robot.force_analog_output(0, 2.5))
         .await
         .unwrap()
@@ -145,9 +149,10 @@ async fn every_request_against_the_emulator() {
         .unwrap();
     let s = emulator.snapshot();
     assert_eq!(s.speed, (25.0, 50.0));
-    assert_eq!(s.analog["AoLaserPower"], 2.5);
+    assert_eq!(s.analog["AoGTV_ExternDisk"], 2.5);
+    assert_eq!(s.group["GO_FL_PotenciaLaser1"], 16384.0);
     assert!(s.digital["TdoLaserOn"]);
-    assert!(s.sample.laser_on && (s.sample.laser_power - 0.25).abs() < 1e-6);
+    assert!(s.sample.laser_on && (s.sample.laser_power - 16384.0 / 65535.0).abs() < 1e-6);
 
     timeout(LIMIT, robot.cancel_motion())
         .await
@@ -454,12 +459,16 @@ async fn cancel_motion_stops_the_tool_and_the_laser_reads_back_off() {
             break;
         }
     }
-    // The paper's pause: laser power to 0, laser off, stop motion.
-    timeout(LIMIT, robot.force_analog_output(0, 0.0))
+    // The paper's pause on the stock IO map: laser power to 0, laser off, stop motion.
+    timeout(LIMIT, robot.force_group_output(1, 0))
         .await
         .unwrap()
         .unwrap();
     timeout(LIMIT, robot.force_digital_output(14, false))
+        .await
+        .unwrap()
+        .unwrap();
+    timeout(LIMIT, robot.force_digital_output(18, false))
         .await
         .unwrap()
         .unwrap();
@@ -470,8 +479,8 @@ async fn cancel_motion_stops_the_tool_and_the_laser_reads_back_off() {
 
     let s = emulator.snapshot();
     assert_eq!(s.sample.phase, Phase::Cancelled);
-    assert_eq!(s.analog["AoLaserPower"], 0.0);
-    assert!(!s.digital["TdoLaserOn"]);
+    assert_eq!(s.group["GO_FL_PotenciaLaser1"], 0.0);
+    assert!(!s.digital["TdoLaserOn"] && !s.digital["TdoPStartStat"]);
     let stopped_at = s.sample.tcp_in_workpiece;
 
     // The stream goes on from where the tool stopped, still.
@@ -576,7 +585,7 @@ async fn sim_link_streams_the_path_to_its_end() {
     }
     let s = emulator.snapshot();
     assert_eq!(s.sample.phase, Phase::Done);
-    assert!(!s.digital["TdoLaserOn"] && s.analog["AoLaserPower"] == 0.0);
+    assert!(!s.digital["TdoLaserOn"] && s.group["GO_FL_PotenciaLaser1"] == 0.0);
 
     // A client arriving after the end gets the final pose and END at once.
     let mut late = sim_link(&emulator).await;
