@@ -331,15 +331,66 @@ fn a_garbage_reply_is_an_error_and_never_acknowledged() -> anyhow::Result<()> {
 }
 
 #[test]
-fn an_io_map_that_is_not_safe_refuses_the_start_with_the_reason() -> anyhow::Result<()> {
+fn a_spoofed_stop_with_the_pause_id_does_not_stand_in_for_the_pause() -> anyhow::Result<()> {
     let dir = tempfile::tempdir()?;
-    // The queued laser power (95) would wait behind the job; 87 14 1 switches the laser on.
-    for (map, why) in [
-        ("laser_power_zero = [\"95 1 0\"]", "queued output"),
-        ("laser_off = [\"87 14 1\"]", "can only set an output to 0"),
+    let router = Router::start(dir.path())?;
+    let p = ports();
+    let _emu = emulator(&p, dir.path())?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
+    let cell = Cell::new("rio7")?;
+    let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
+    let _rio = robot_io(&p, &router, "rio7", "", dir.path())?;
+    // A peer sends a stop with the id and requester the next pause will carry ...
+    let mut stop = pause(42);
+    stop.command = SafeCommand::StopMotion;
+    let r = command(&rt, &session, &cell, &replies, &stop)?;
+    assert!(r.ok && !r.detail.contains("85 1 0"), "{r:?}");
+    // ... and the pause is still executed whole, not answered from the stop's reply.
+    let reply = loop {
+        let _ = rt.block_on(async { session.put(cell.robot_command(), encode(&pause(42))).await });
+        std::thread::sleep(Duration::from_millis(300));
+        if let Some(r) = replies
+            .all()
+            .into_iter()
+            .find(|r| r.command_id == 42 && r.detail.contains("85 1 0"))
+        {
+            break r;
+        }
+        anyhow::ensure!(replies.len() < 200, "no pause reply: {:?}", replies.all());
+    };
+    assert!(reply.ok, "{reply:?}");
+    let io = emulator_io(p.sim_link)?;
+    assert_eq!(io.get("GO_FL_PotenciaLaser1"), Some(&0.0), "{io:?}");
+    assert_eq!(io.get("TdoLaserOn"), Some(&0.0), "{io:?}");
+    rt.block_on(async { session.close().await })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+#[test]
+fn a_config_that_would_break_the_pause_refuses_the_start_with_the_reason() -> anyhow::Result<()> {
+    let dir = tempfile::tempdir()?;
+    // The queued laser power (95) would wait behind the job; 87 14 1 switches the laser on;
+    // a zero keep-alive stopped the command task while /health said ok; a NaN absence or an
+    // empty watch list switched the fail-safe off without a word.
+    for (section, why) in [
+        ("[io_map]\nlaser_power_zero = [\"95 1 0\"]", "queued output"),
+        (
+            "[io_map]\nlaser_off = [\"87 14 1\"]",
+            "can only set an output to 0",
+        ),
+        (
+            "[controller]\nkeep_alive_ms = 0",
+            "controller.keep_alive_ms",
+        ),
+        ("[fail_safe]\nabsent_s = nan", "fail_safe.absent_s"),
+        ("[fail_safe]\nwatch = []", "fail_safe.watch"),
     ] {
         let cfg = dir.path().join("robot-io.toml");
-        std::fs::write(&cfg, format!("[io_map]\n{map}\n"))?;
+        std::fs::write(&cfg, format!("{section}\n"))?;
         let args: Vec<String> = ["--config", &cfg.display().to_string(), "--cell", "rio6"]
             .iter()
             .map(|s| s.to_string())
@@ -348,7 +399,10 @@ fn an_io_map_that_is_not_safe_refuses_the_start_with_the_reason() -> anyhow::Res
         let status = r.wait_exit(Duration::from_secs(20))?;
         let log = r.log_text();
         assert_eq!(status.code(), Some(2), "{log}");
-        assert!(log.contains("IO map") && log.contains(why), "{log}");
+        assert!(
+            log.contains("Refusing to start") && log.contains(why),
+            "{log}"
+        );
     }
     Ok(())
 }

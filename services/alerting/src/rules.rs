@@ -260,7 +260,7 @@ impl Alerter {
             clean_run: 0,
             last_alert: BTreeMap::new(),
             pending: None,
-            // Ids start from the clock so a restarted alerting service never reuses one.
+            // Ids are drawn at random (see `request_pause`); this only counts requests.
             next_id: now_ns,
             paused: false,
             laser_on: false,
@@ -490,7 +490,12 @@ impl Alerter {
             return Vec::new();
         }
         self.next_id += 1;
-        let id = self.next_id;
+        // Unpredictable, so no peer can send a command ahead with the id the next pause will
+        // carry: SipHash of the count under std's per-process random keys.
+        let id = {
+            use std::hash::BuildHasher;
+            std::collections::hash_map::RandomState::new().hash_one((self.next_id, now))
+        };
         self.pending = Some(PendingPause {
             id,
             first_sent: now,

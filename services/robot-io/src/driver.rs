@@ -77,15 +77,18 @@ pub struct AbbState {
 }
 
 impl AbbState {
-    /// A reconnecting client of the logger at `addr`.
+    /// A reconnecting client of the logger at `addr`, which gives a connection up after
+    /// `silence` without data.
     pub fn new(
         addr: String,
         format: LoggerFormat,
         backoff: Backoff,
         connect_timeout: Duration,
+        silence: Duration,
     ) -> Self {
         Self {
-            logger: ReconnectingLogger::new(addr, format, backoff, connect_timeout),
+            logger: ReconnectingLogger::new(addr, format, backoff, connect_timeout)
+                .with_silence_timeout(silence),
         }
     }
 }

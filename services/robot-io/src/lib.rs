@@ -66,6 +66,9 @@ pub struct ControllerConfig {
     /// No state sample for this long makes the service unhealthy, ms (default 200: ten
     /// logger periods).
     pub stale_after_ms: u64,
+    /// Give the logger connection up and reconnect after this long without a byte, ms
+    /// (default 1000: 50 frames; a half-open link after a controller power cycle).
+    pub logger_silence_ms: u64,
     /// Interval of the command-channel keep-alive (ping), ms (default 2000).
     pub keep_alive_ms: u64,
     /// Positioner axes `[eax_b, eax_c]` in degrees when the frames carry none (default 0, 0).
@@ -84,9 +87,44 @@ impl Default for ControllerConfig {
             backoff_initial_ms: 100,
             backoff_max_ms: 5000,
             stale_after_ms: 200,
+            logger_silence_ms: 1000,
             keep_alive_ms: 2000,
             positioner_deg: [0.0, 0.0],
         }
+    }
+}
+
+impl ControllerConfig {
+    /// Every duration must be > 0 (a zero keep-alive or timeout would stop the command task
+    /// or fail every request) and the positioner axes finite.
+    pub fn check(&self) -> anyhow::Result<()> {
+        for (field, ms) in [
+            ("connect_timeout_ms", self.connect_timeout_ms),
+            ("reply_timeout_ms", self.reply_timeout_ms),
+            ("backoff_initial_ms", self.backoff_initial_ms),
+            ("backoff_max_ms", self.backoff_max_ms),
+            ("stale_after_ms", self.stale_after_ms),
+            ("logger_silence_ms", self.logger_silence_ms),
+            ("keep_alive_ms", self.keep_alive_ms),
+        ] {
+            if ms == 0 {
+                anyhow::bail!("controller.{field} = 0: it must be at least 1 ms");
+            }
+        }
+        if self.backoff_initial_ms > self.backoff_max_ms {
+            anyhow::bail!(
+                "controller.backoff_initial_ms = {} is more than backoff_max_ms = {}",
+                self.backoff_initial_ms,
+                self.backoff_max_ms
+            );
+        }
+        if !self.positioner_deg.iter().all(|d| d.is_finite()) {
+            anyhow::bail!(
+                "controller.positioner_deg = {:?} must be finite",
+                self.positioner_deg
+            );
+        }
+        Ok(())
     }
 }
 
@@ -105,6 +143,33 @@ pub struct IoConfig {
     /// Laser power reported while printing before robot-io set it, 0..=1 (default 0.158:
     /// 950 W of a 6 kW source).
     pub nominal_laser_power: f32,
+}
+
+impl IoConfig {
+    /// Each table non-empty with distinct names, and the nominal power within 0..=1.
+    pub fn check(&self) -> anyhow::Result<()> {
+        for (field, table) in [
+            ("group_outputs", &self.group_outputs),
+            ("analog_outputs", &self.analog_outputs),
+            ("digital_outputs", &self.digital_outputs),
+        ] {
+            if table.is_empty() || table.len() > 256 {
+                anyhow::bail!("io.{field} has {} entries, must have 1 to 256", table.len());
+            }
+            for (i, name) in table.iter().enumerate() {
+                if name.trim().is_empty() || table[..i].contains(name) {
+                    anyhow::bail!("io.{field} entry {i} ({name:?}) is empty or named twice");
+                }
+            }
+        }
+        if !(0.0..=1.0).contains(&self.nominal_laser_power) {
+            anyhow::bail!(
+                "io.nominal_laser_power = {} must be within 0 and 1",
+                self.nominal_laser_power
+            );
+        }
+        Ok(())
+    }
 }
 
 impl Default for IoConfig {
@@ -157,6 +222,9 @@ impl HasRuntime for Config {
     }
 
     fn check(&self) -> anyhow::Result<()> {
+        self.controller.check()?;
+        self.io.check()?;
+        self.fail_safe.check()?;
         IoMap::new(&self.io_map, &self.io)
             .map(drop)
             .context("the IO map is refused")
@@ -210,6 +278,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         c.logger_format,
         backoff,
         options.connect_timeout,
+        Duration::from_millis(c.logger_silence_ms),
     );
     let sink = AbbCommands::new(format!("{}:{}", c.address, c.command_port), options, io_map);
     let fixed_axes = PositionerAxes::from_degrees(c.positioner_deg[0], c.positioner_deg[1])?;
@@ -281,6 +350,9 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
     .await?;
 
     let (cmd_tx, cmd_rx) = mpsc::channel::<RobotCommand>(64);
+    // A fail-safe pause not yet queued (the queue was full).
+    let mut failsafe_waiting: Option<RobotCommand> = None;
+    let mut failsafe_told = false;
     let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Executed>();
     let keep_alive = Duration::from_millis(c.keep_alive_ms);
     let command_task = tokio::spawn(command_loop(
@@ -296,6 +368,11 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         "Pauses robot-io made on its own: the analysis side was gone.",
     )?;
     let mut liveliness = LivelinessWatch::declare(&svc.session, &svc.cell).await?;
+    if !cfg.fail_safe.enabled {
+        tracing::warn!(
+            "The fail-safe is off ([fail_safe] enabled = false): a cut link to the analysis side does not pause the robot."
+        );
+    }
     let mut watchdog = Watchdog::new(cfg.fail_safe.clone(), now_ns());
 
     let mut view = RobotView::new(cfg.io.nominal_laser_power);
@@ -420,8 +497,23 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                         command: SafeCommand::Pause,
                         reason,
                     };
-                    if cmd_tx.try_send(cmd).is_err() {
-                        tracing::error!("The fail-safe pause could not be queued.");
+                    failsafe_waiting = Some(cmd);
+                }
+                // Queued before anything else can take its place; retried every tick while
+                // the command queue is full (the watchdog fires once per outage).
+                if let Some(cmd) = failsafe_waiting.take() {
+                    match cmd_tx.try_send(cmd) {
+                        Ok(()) => failsafe_told = false,
+                        Err(mpsc::error::TrySendError::Full(cmd)) => {
+                            if !failsafe_told {
+                                tracing::error!("The fail-safe pause waits: the command queue is full; retrying every tick.");
+                                failsafe_told = true;
+                            }
+                            failsafe_waiting = Some(cmd);
+                        }
+                        Err(mpsc::error::TrySendError::Closed(_)) => {
+                            tracing::error!("The fail-safe pause could not be queued: the command task has stopped.");
+                        }
                     }
                 }
                 let silent = last_sample.is_none_or(|t| now_ns().saturating_sub(t) > stale_after.as_nanos() as u64);
@@ -437,6 +529,18 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// How long a done command's reply answers its retries, ns.
+const DEDUP_TTL_NS: u64 = 10_000_000_000;
+
+/// A command done recently, by its key.
+struct Recent {
+    id: u64,
+    requester: String,
+    command: SafeCommand,
+    detail: String,
+    done_ns: u64,
+}
+
 /// Executes commands in order, keeping the command channel alive in between.
 async fn command_loop<S: CommandSink>(
     mut sink: S,
@@ -445,8 +549,10 @@ async fn command_loop<S: CommandSink>(
     keep_alive: Duration,
     shutdown: layerguard_runtime::Shutdown,
 ) {
-    // Replies of recent commands: a retry of a command already done is answered from here.
-    let mut recent: VecDeque<(u64, String, bool, String)> = VecDeque::new();
+    // Replies of recent commands that succeeded: a retry of the same command (same id,
+    // requester and kind, within DEDUP_TTL_NS) is answered from here. A command of another
+    // kind never is: a spoofed stop with a pause's id cannot stand in for the pause.
+    let mut recent: VecDeque<Recent> = VecDeque::new();
     if let Err(e) = sink.keep_alive().await {
         tracing::warn!("The controller's command server is not reachable yet: {e}.");
     }
@@ -463,15 +569,17 @@ async fn command_loop<S: CommandSink>(
                 continue;
             }
         };
-        if let Some((_, _, ok, detail)) = recent
+        let now = now_ns();
+        recent.retain(|r| now.saturating_sub(r.done_ns) < DEDUP_TTL_NS);
+        if let Some(r) = recent
             .iter()
-            .find(|(id, who, ok, _)| *id == cmd.id && *who == cmd.requester && *ok)
+            .find(|r| r.id == cmd.id && r.requester == cmd.requester && r.command == cmd.command)
         {
-            let (ok, detail) = (*ok, detail.clone());
+            let detail = r.detail.clone();
             let _ = done.send(Executed {
                 command: cmd,
                 acked: Vec::new(),
-                ok,
+                ok: true,
                 detail,
                 done_ns: now_ns(),
             });
@@ -491,9 +599,17 @@ async fn command_loop<S: CommandSink>(
         }
         let ok = acked.len() == steps(cmd.command).len();
         let detail = parts.join("; ");
-        recent.push_back((cmd.id, cmd.requester.clone(), ok, detail.clone()));
-        if recent.len() > 32 {
-            recent.pop_front();
+        if ok {
+            recent.push_back(Recent {
+                id: cmd.id,
+                requester: cmd.requester.clone(),
+                command: cmd.command,
+                detail: detail.clone(),
+                done_ns: now_ns(),
+            });
+            if recent.len() > 32 {
+                recent.pop_front();
+            }
         }
         let _ = done.send(Executed {
             command: cmd,
@@ -519,6 +635,52 @@ mod config_file_tests {
         assert_eq!(cfg.io_map, IoMapConfig::default());
         assert_eq!(cfg.io.group_outputs, Config::default().io.group_outputs);
         IoMap::new(&cfg.io_map, &cfg.io).expect("the shipped map is safe");
+    }
+
+    #[test]
+    fn zero_durations_and_bad_tables_are_refused_with_the_field() {
+        let bad = |f: fn(&mut Config), field: &str| {
+            let mut c = Config::default();
+            f(&mut c);
+            let e = format!("{:#}", c.check().expect_err("refused"));
+            assert!(e.contains(field), "{e}");
+        };
+        bad(
+            |c| c.controller.keep_alive_ms = 0,
+            "controller.keep_alive_ms",
+        );
+        bad(
+            |c| c.controller.reply_timeout_ms = 0,
+            "controller.reply_timeout_ms",
+        );
+        bad(
+            |c| c.controller.connect_timeout_ms = 0,
+            "controller.connect_timeout_ms",
+        );
+        bad(
+            |c| c.controller.stale_after_ms = 0,
+            "controller.stale_after_ms",
+        );
+        bad(
+            |c| c.controller.backoff_initial_ms = 9000,
+            "backoff_initial_ms",
+        );
+        bad(
+            |c| c.controller.positioner_deg[1] = f64::NAN,
+            "positioner_deg",
+        );
+        bad(
+            |c| c.io.digital_outputs.push("TdoLaserOn".into()),
+            "io.digital_outputs",
+        );
+        bad(|c| c.io.group_outputs.clear(), "io.group_outputs");
+        bad(
+            |c| c.io.nominal_laser_power = f32::NAN,
+            "io.nominal_laser_power",
+        );
+        bad(|c| c.fail_safe.watch.clear(), "fail_safe.watch");
+        bad(|c| c.io_map.stop.clear(), "io_map.stop");
+        assert!(Config::default().check().is_ok());
     }
 
     #[test]

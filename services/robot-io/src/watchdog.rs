@@ -37,6 +37,37 @@ impl Default for FailSafeConfig {
     }
 }
 
+impl FailSafeConfig {
+    /// Refuses a section that would silently disable the fail-safe: an empty `watch`, an
+    /// empty name, `grace_s` or `absent_s` not finite, negative, or (`absent_s`) zero.
+    /// Disabling it takes `enabled = false`.
+    pub fn check(&self) -> anyhow::Result<()> {
+        if !self.enabled {
+            return Ok(());
+        }
+        if self.watch.is_empty() || self.watch.iter().any(|w| w.trim().is_empty()) {
+            anyhow::bail!(
+                "fail_safe.watch = {:?} watches nothing: name the services, or set \
+                 fail_safe.enabled = false",
+                self.watch
+            );
+        }
+        if !(self.grace_s.is_finite() && self.grace_s >= 0.0) {
+            anyhow::bail!(
+                "fail_safe.grace_s = {} must be a finite number of seconds >= 0",
+                self.grace_s
+            );
+        }
+        if !(self.absent_s.is_finite() && self.absent_s > 0.0) {
+            anyhow::bail!(
+                "fail_safe.absent_s = {} must be a finite number of seconds > 0",
+                self.absent_s
+            );
+        }
+        Ok(())
+    }
+}
+
 /// The watchdog state.
 pub struct Watchdog {
     cfg: FailSafeConfig,
@@ -131,6 +162,30 @@ mod tests {
         w.on_liveliness("alerting", true, 24 * S);
         w.on_liveliness("inspector", false, 30 * S);
         assert!(w.check(32 * S, true).is_some(), "re-armed after recovery");
+    }
+
+    #[test]
+    fn a_section_that_would_disable_the_fail_safe_silently_is_refused() {
+        let bad = |f: fn(&mut FailSafeConfig), field: &str| {
+            let mut c = FailSafeConfig::default();
+            f(&mut c);
+            let e = c.check().expect_err("refused").to_string();
+            assert!(e.contains(field), "{e}");
+        };
+        bad(|c| c.watch.clear(), "fail_safe.watch");
+        bad(|c| c.watch.push(" ".into()), "fail_safe.watch");
+        bad(|c| c.absent_s = f64::NAN, "fail_safe.absent_s");
+        bad(|c| c.absent_s = f64::INFINITY, "fail_safe.absent_s");
+        bad(|c| c.absent_s = 0.0, "fail_safe.absent_s");
+        bad(|c| c.grace_s = f64::NAN, "fail_safe.grace_s");
+        bad(|c| c.grace_s = -1.0, "fail_safe.grace_s");
+        assert!(FailSafeConfig::default().check().is_ok());
+        let off = FailSafeConfig {
+            enabled: false,
+            watch: Vec::new(),
+            ..FailSafeConfig::default()
+        };
+        assert!(off.check().is_ok(), "explicitly disabled");
     }
 
     #[test]

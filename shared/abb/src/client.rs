@@ -86,6 +86,10 @@ pub enum ClientError {
         /// What had arrived.
         partial: RawBytes,
     },
+    /// The logger stream sent nothing for this long: a half-open link (a controller that
+    /// lost power sends no FIN), so the connection is given up and made again.
+    #[error("the logger sent nothing for {0:?}")]
+    Silent(Duration),
     /// The controller closed the connection.
     #[error("the controller closed the connection; unread bytes {partial}")]
     Closed {
@@ -495,6 +499,10 @@ pub struct ReconnectingLogger {
     client: Option<LoggerClient>,
     delay: Duration,
     retry_at: Option<Instant>,
+    /// Give a connection up after this long without data (`None`: wait for ever).
+    silence: Option<Duration>,
+    /// When the current connection last delivered something.
+    last_data: Instant,
 }
 
 impl ReconnectingLogger {
@@ -514,7 +522,17 @@ impl ReconnectingLogger {
             client: None,
             delay: backoff.initial,
             retry_at: None,
+            silence: None,
+            last_data: Instant::now(),
         }
+    }
+
+    /// Drops and remakes a connection that delivers nothing for `silence` (the RAPID
+    /// logger sends every 20 ms; a half-open TCP link never errors on its own). The
+    /// deadline survives cancellation of [`ReconnectingLogger::next_event`].
+    pub fn with_silence_timeout(mut self, silence: Duration) -> Self {
+        self.silence = Some(silence);
+        self
     }
 
     /// Decoder counters of the current connection, if any.
@@ -525,7 +543,16 @@ impl ReconnectingLogger {
     /// The next event. Cancel-safe.
     pub async fn next_event(&mut self) -> LoggerEvent {
         if let Some(client) = &mut self.client {
-            return match client.next().await {
+            let item = match self.silence {
+                Some(silence) => timeout_at(self.last_data + silence, client.next())
+                    .await
+                    .unwrap_or(Err(ClientError::Silent(silence))),
+                None => client.next().await,
+            };
+            if item.is_ok() {
+                self.last_data = Instant::now();
+            }
+            return match item {
                 Ok(LoggerItem::Frame(frame)) => LoggerEvent::Frame(frame),
                 Ok(LoggerItem::Skipped(bytes)) => LoggerEvent::Skipped(bytes),
                 Err(error) => {
@@ -542,6 +569,7 @@ impl ReconnectingLogger {
             Ok(client) => {
                 let peer = client.peer();
                 self.client = Some(client);
+                self.last_data = Instant::now();
                 self.delay = self.backoff.initial;
                 self.retry_at = None;
                 LoggerEvent::Connected { peer }

@@ -164,3 +164,48 @@ async fn logger_frames_split_over_many_reads() {
     assert_eq!(client.stats().frames, 20);
     assert_eq!(client.stats().skipped_bytes, 6);
 }
+
+#[tokio::test]
+async fn a_silent_logger_link_is_given_up_and_made_again() {
+    // A peer that sends one frame on each connection and then nothing, its socket open: a
+    // half-open link looks like this from the client.
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(async move {
+        let mut held = Vec::new();
+        while let Ok((mut sock, _)) = listener.accept().await {
+            let frame = encode_raw_frame(&JointsDeg([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]), None);
+            sock.write_all(&frame).await.unwrap();
+            held.push(sock);
+        }
+    });
+    let backoff = layerguard_abb::client::Backoff {
+        initial: Duration::from_millis(50),
+        max: Duration::from_millis(100),
+    };
+    let mut logger = layerguard_abb::client::ReconnectingLogger::new(
+        addr.to_string(),
+        LoggerFormat::Raw,
+        backoff,
+        LIMIT,
+    )
+    .with_silence_timeout(Duration::from_millis(300));
+    use layerguard_abb::client::LoggerEvent;
+    let mut events = Vec::new();
+    // Connected, a frame, silence given up, connected again, a frame: in well under LIMIT.
+    while events.len() < 5 {
+        let e = timeout(LIMIT, logger.next_event()).await.expect("an event");
+        events.push(match e {
+            LoggerEvent::Connected { .. } => "connected",
+            LoggerEvent::Frame(_) => "frame",
+            LoggerEvent::Disconnected {
+                error: ClientError::Silent(_),
+            } => "silent",
+            other => panic!("{other:?}"),
+        });
+    }
+    assert_eq!(
+        events,
+        ["connected", "frame", "silent", "connected", "frame"]
+    );
+}
