@@ -92,6 +92,10 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         &["reason"],
     )?;
     let points_in = m.counter("points_in_total", "Workpiece-frame points received.")?;
+    let profiles_rejected = m.counter(
+        "profiles_rejected_total",
+        "Profiles refused for their odometer (not finite, or an impossible jump).",
+    )?;
     let points_out = m.counter("points_segmented_total", "Top-surface points published.")?;
     let clean_time = m.histogram("clean_seconds", "Time to clean one window.", &[])?;
     let latency = m.histogram(
@@ -166,7 +170,17 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
             c = input.recv() => match points::unpack_xyz(&c.points) {
                 Ok(pts) => {
                     points_in.inc_by(pts.len() as u64);
+                    let before = windower.rejected_profiles;
                     hand_over(windower.push(c.header.seq, &c.profiles, &pts, now_ns()));
+                    let rejected = windower.rejected_profiles - before;
+                    if rejected > 0 {
+                        profiles_rejected.inc_by(rejected);
+                        tracing::warn!(
+                            "Chunk {}: {rejected} profile(s) refused for an odometer that is not finite or jumps more than {} mm.",
+                            c.header.seq,
+                            window::MAX_ODOMETER_STEP_MM
+                        );
+                    }
                 }
                 Err(e) => tracing::warn!("Chunk {} has a bad point array: {e}.", c.header.seq),
             },

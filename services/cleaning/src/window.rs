@@ -151,7 +151,17 @@ pub struct Windower {
     next_track_index: i64,
     last_seq: Option<u64>,
     last_arrival: u64,
+    /// Track mode: the last accepted odometer.
+    last_odometer: Option<f64>,
+    /// Profiles refused for their odometer (not finite, or an impossible jump).
+    pub rejected_profiles: u64,
 }
+
+/// The farthest an odometer may move between two profiles, mm: a TCP at 1 m/s for 10 s
+/// (the profiler sends hundreds of profiles a second). A profile beyond it is refused: one
+/// absurd value (`1e300`) would otherwise open windows for ever or leave every later one
+/// behind.
+pub const MAX_ODOMETER_STEP_MM: f64 = 10_000.0;
 
 impl Windower {
     /// A windower in `mode` (checked).
@@ -164,6 +174,8 @@ impl Windower {
             next_track_index: 0,
             last_seq: None,
             last_arrival: 0,
+            last_odometer: None,
+            rejected_profiles: 0,
         }
     }
 
@@ -211,13 +223,27 @@ impl Windower {
                 } => {
                     let step = length_mm - overlap_mm;
                     let odo = span.odometer_mm;
+                    let plausible = odo.is_finite()
+                        && self
+                            .last_odometer
+                            .map_or(odo.abs() <= MAX_ODOMETER_STEP_MM * 1e3, |last| {
+                                (odo - last).abs() <= MAX_ODOMETER_STEP_MM
+                            });
+                    if !plausible {
+                        self.rejected_profiles += 1;
+                        continue;
+                    }
+                    self.last_odometer = Some(odo);
                     // Close windows this profile has passed.
                     let (done, keep): (Vec<Open>, Vec<Open>) = std::mem::take(&mut self.open)
                         .into_iter()
                         .partition(|o| odo >= o.range.1);
                     self.open = keep;
                     closed.extend(done.into_iter().map(|o| o.window));
-                    // Open every window whose range starts at or before this profile.
+                    // Open every window whose range starts at or before this profile, from
+                    // the first that still reaches it (a jump skips the windows in between).
+                    let first = ((odo - length_mm) / step).floor() as i64 + 1;
+                    self.next_track_index = self.next_track_index.max(first);
                     while (self.next_track_index as f64) * step <= odo {
                         let s = self.next_track_index as f64 * step;
                         self.next_track_index += 1;
@@ -357,6 +383,67 @@ mod tests {
             let [a, b] = win.odometer();
             assert!(b - a < 25.0 + 1e-9);
         }
+    }
+
+    #[test]
+    fn an_absurd_odometer_is_refused_and_windowing_goes_on() {
+        // One profile at 1e300 mm (or NaN) used to open windows for ever (a pegged worker).
+        let mode = WindowMode::Track {
+            length_mm: 25.0,
+            overlap_mm: 5.0,
+            idle_close_s: 1.0,
+        }
+        .check()
+        .expect("valid");
+        let mut w = Windower::new(mode);
+        let mut closed = Vec::new();
+        let (s, p) = chunk(0.0, 100);
+        closed.extend(w.push(0, &s, &p, 0));
+        for (seq, bad) in [(1, 1e300), (2, f64::NAN), (3, -1e300), (4, 1e6)] {
+            let (mut s, p) = chunk(10.0, 1);
+            s[0].odometer_mm = bad;
+            closed.extend(w.push(seq, &s, &p, seq));
+        }
+        assert_eq!(w.rejected_profiles, 4);
+        for c in 1..10u64 {
+            let (s, p) = chunk(c as f64 * 10.0, 100);
+            closed.extend(w.push(c + 4, &s, &p, c));
+        }
+        closed.extend(w.tick(10 * S));
+        assert!(closed.len() >= 4, "{} windows", closed.len());
+        // No window holds a refused profile's point, and every good point is in one.
+        for i in 0..1000 {
+            let x = (i as f64 * 0.1) as f32;
+            assert!(
+                closed
+                    .iter()
+                    .any(|win| win.points.iter().any(|p| (p.x - x).abs() < 1e-4)),
+                "lost {x}"
+            );
+        }
+        assert!(closed.iter().all(|win| win.profiles.len() <= 250 + 1));
+    }
+
+    #[test]
+    fn a_large_jump_skips_the_windows_in_between_at_once() {
+        let mode = WindowMode::Track {
+            length_mm: 12.0,
+            overlap_mm: 6.0,
+            idle_close_s: 1.0,
+        }
+        .check()
+        .expect("valid");
+        let mut w = Windower::new(mode);
+        let (s, p) = chunk(0.0, 10);
+        w.push(0, &s, &p, 0);
+        // 9 m further on (a long travel move): the windows it opens are the two holding it.
+        let (s, p) = chunk(9000.0, 10);
+        let closed = w.push(1, &s, &p, 1);
+        assert_eq!(closed.len(), 1, "the window at the start closes");
+        let open = w.tick(10 * S);
+        assert_eq!(open.len(), 2, "{open:?}");
+        assert!(open.iter().all(|win| win.odometer()[0] >= 9000.0 - 1e-9));
+        assert_eq!(w.rejected_profiles, 0);
     }
 
     #[test]

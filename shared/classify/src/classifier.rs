@@ -558,7 +558,8 @@ impl Fitted {
             Fitted::AdaBoost(m) => m.validate(dim),
             // linfa keeps the shapes of these private: read them from their serialised form
             Fitted::Svm(m)
-                if m.machines.len() != m.classes.len()
+                if m.machines.is_empty()
+                    || m.machines.len() != m.classes.len()
                     || m.machines.iter().any(|s| !arrays_fit(s, dim)) =>
             {
                 wrong("SVM")

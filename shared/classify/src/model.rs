@@ -573,4 +573,13 @@ mod tests {
             );
         }
     }
+
+    #[test]
+    fn an_svm_with_no_machines_fails_at_load() {
+        // `machines: []` with `classes: []` agree in length; prediction would index nothing.
+        let mut v = serde_json::to_value(saved(Kind::Svm)).unwrap();
+        v["pipeline"]["fitted"]["svm"]["machines"] = serde_json::json!([]);
+        v["pipeline"]["fitted"]["svm"]["classes"] = serde_json::json!([]);
+        assert!(ModelFile::from_json(&v.to_string(), "m.json").is_err());
+    }
 }

@@ -354,6 +354,12 @@ fn parse_header(bytes: &[u8]) -> Result<Header, PcdError> {
                 if offset.checked_mul(points).is_none() {
                     return Err(header_err(line_no, "data size overflows"));
                 }
+                if points > MAX_POINTS {
+                    return Err(header_err(
+                        line_no,
+                        format!("{points} points, more than the {MAX_POINTS} a file may hold here"),
+                    ));
+                }
                 return Ok(Header {
                     fields,
                     width,
@@ -398,6 +404,13 @@ fn decode_records(h: &Header, data: &[u8], per_point: usize) -> Vec<f64> {
     values
 }
 
+/// Most points a file may declare: 200 M (2.4 GB of xyz, minutes of a 1280-point profiler at
+/// its full rate). A header past it is refused before anything is allocated.
+pub const MAX_POINTS: usize = 200_000_000;
+
+/// The most LZF can expand: a 3-byte back-reference copies at most 264 bytes.
+const LZF_MAX_RATIO: usize = 88;
+
 fn decompress_block(h: &Header, data: &[u8]) -> Result<Vec<u8>, PcdError> {
     let word = |at: usize| -> Result<usize, PcdError> {
         let b = data.get(at..at + 4).ok_or(PcdError::Truncated {
@@ -419,6 +432,15 @@ fn decompress_block(h: &Header, data: &[u8]) -> Result<Vec<u8>, PcdError> {
         expected: 8 + compressed,
         got: data.len(),
     })?;
+    // Refused before the output is allocated: a small block declaring gigabytes.
+    if need > compressed.saturating_mul(LZF_MAX_RATIO).saturating_add(16) {
+        return Err(header_err(
+            0,
+            format!(
+                "binary_compressed block of {compressed} bytes cannot hold the {need} bytes declared (LZF expands at most {LZF_MAX_RATIO}x)"
+            ),
+        ));
+    }
     if need == 0 {
         return Ok(Vec::new());
     }
@@ -449,7 +471,9 @@ fn decode_ascii(h: &Header, data: &[u8], per_point: usize) -> Result<Vec<f64>, P
         point: 0,
         message: format!("data is not UTF-8 text (byte {})", e.valid_up_to()),
     })?;
-    let mut values = Vec::with_capacity(per_point * h.points);
+    // Each value takes at least two bytes ("0 "): the data's length bounds what is reserved,
+    // whatever the header declares.
+    let mut values = Vec::with_capacity(per_point.saturating_mul(h.points).min(data.len() / 2 + 1));
     let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
     for point in 0..h.points {
         let line = lines.next().ok_or(PcdError::Truncated {
@@ -780,5 +804,29 @@ mod tests {
                 "cut {cut}"
             );
         }
+    }
+
+    #[test]
+    fn a_header_declaring_more_than_the_data_is_an_error_before_any_allocation() {
+        let ascii = |width: &str, count: &str, ty: &str| {
+            format!(
+                "VERSION .7\nFIELDS x y z i\nSIZE 4 4 4 1\nTYPE F F F {ty}\nCOUNT 1 1 1 {count}\nWIDTH {width}\nHEIGHT 1\nPOINTS {width}\nDATA ascii\n1 2 3 4\n"
+            )
+        };
+        // 4e9 points (96 GB of values), a COUNT of 4e9, 2^61 points of U1: clear errors.
+        for text in [
+            ascii("4000000000", "1", "U"),
+            ascii("1", "4000000000", "U"),
+            ascii("2305843009213693952", "1", "U"),
+        ] {
+            assert!(parse(text.as_bytes()).is_err(), "{text}");
+        }
+        // A binary_compressed block of 100 bytes declaring 400 MB.
+        let mut file = b"VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 33333333\nHEIGHT 1\nPOINTS 33333333\nDATA binary_compressed\n".to_vec();
+        file.extend_from_slice(&100u32.to_le_bytes());
+        file.extend_from_slice(&(33_333_333u32 * 12).to_le_bytes());
+        file.extend_from_slice(&[0u8; 100]);
+        let e = parse(&file).expect_err("refused").to_string();
+        assert!(e.contains("cannot hold"), "{e}");
     }
 }
