@@ -163,19 +163,25 @@ services:
     image: ${LAYERGUARD_GRAFANA_IMAGE:-grafana/grafana:11.6.0}
     restart: unless-stopped
     environment:
-      GF_SECURITY_ADMIN_PASSWORD: ${GRAFANA_ADMIN_PASSWORD:-admin}
-      GF_AUTH_ANONYMOUS_ENABLED: "true"
-      GF_AUTH_ANONYMOUS_ORG_ROLE: Viewer
-      GF_DASHBOARDS_DEFAULT_HOME_DASHBOARD_PATH: /var/lib/grafana/dashboards/layerguard.json
+      # No default password: set GRAFANA_ADMIN_PASSWORD (compose refuses to start without
+      # it). Viewers log in; anonymous access is off (GF_AUTH_ANONYMOUS_ENABLED=true to allow).
+      GF_SECURITY_ADMIN_PASSWORD: ${GRAFANA_ADMIN_PASSWORD:?set GRAFANA_ADMIN_PASSWORD, the Grafana admin password (no default)}
+      GF_AUTH_ANONYMOUS_ENABLED: ${GRAFANA_ANONYMOUS:-false}
+      GF_DASHBOARDS_DEFAULT_HOME_DASHBOARD_PATH: /etc/grafana/dashboards/layerguard.json
       # Where the contact point (deploy/grafana/provisioning/alerting) posts alerts: your
       # chat or pager webhook. The default goes nowhere; Grafana logs the failed delivery.
       LAYERGUARD_ALERT_WEBHOOK_URL: ${LAYERGUARD_ALERT_WEBHOOK_URL:-http://127.0.0.1:9/layerguard}
     volumes:
       - ./deploy/grafana/provisioning:/etc/grafana/provisioning:ro
-      - ./deploy/grafana/dashboards:/var/lib/grafana/dashboards:ro
+      - ./deploy/grafana/dashboards:/etc/grafana/dashboards:ro
+      # Alert state, history, users: kept when the container is recreated.
+      - grafana-data:/var/lib/grafana
     ports: ["127.0.0.1:3000:3000"]
     depends_on:
       prometheus: {condition: service_healthy}
     healthcheck:
       <<: *health
       test: [CMD, wget, -q, -O, /dev/null, "http://127.0.0.1:3000/api/health"]
+
+volumes:
+  grafana-data:

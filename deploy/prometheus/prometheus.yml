@@ -20,6 +20,12 @@ scrape_configs:
       - targets: ["localhost:9090"]
 
   - job_name: layerguard
+    # A scraped label wins over the target's of the same name: alerting's
+    # layerguard_alerting_service_up{service="cleaning"} names the watched service, not the
+    # target (without this Prometheus renames it exported_service, and every row of the
+    # dashboard's Services panel reads "alerting"). Metrics without the label get the
+    # target's cell and service.
+    honor_labels: true
     static_configs:
       # The edge box.
       - targets: ["robot-io:9101"]

@@ -122,6 +122,15 @@ fn promtool_passes_the_config_and_every_alerting_rule_has_a_firing_unit_test() -
         &["check", "config", "deploy/prometheus/prometheus.yml"],
     )?;
     assert!(config.contains("SUCCESS"), "{config}");
+    // Targets carry a `service` label and so does layerguard_alerting_service_up (the
+    // watched service): without honor_labels Prometheus renames the scraped one
+    // exported_service and the dashboard's Services rows all read the target's.
+    let prom = yaml("deploy/prometheus/prometheus.yml")?;
+    let job = seq(&prom["scrape_configs"], "scrape_configs")?
+        .iter()
+        .find(|j| j["job_name"].as_str() == Some("layerguard"))
+        .context("the layerguard scrape job")?;
+    assert_eq!(job["honor_labels"].as_bool(), Some(true), "honor_labels");
     let tests = tool(
         "promtool",
         "prometheus",
@@ -341,6 +350,13 @@ fn dashboard_queries(uid: &str) -> anyhow::Result<Vec<(String, String, String)>>
 fn grafana_rules(uid: &str) -> anyhow::Result<BTreeMap<String, String>> {
     let f = yaml(RULES)?;
     assert_eq!(f["apiVersion"].as_u64(), Some(1), "{RULES}: apiVersion");
+    let dashboard: Value = serde_json::from_str(&read(DASHBOARD)?).context("dashboard JSON")?;
+    let panel_ids: BTreeSet<i64> = dashboard["panels"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|p| p["id"].as_i64())
+        .collect();
     let mut out = BTreeMap::new();
     let mut uids = BTreeSet::new();
     for g in seq(&f["groups"], "groups")? {
@@ -354,8 +370,19 @@ fn grafana_rules(uid: &str) -> anyhow::Result<BTreeMap<String, String>> {
         );
         for r in seq(&g["rules"], "rules")? {
             let title = text(&r["title"], "title")?.to_owned();
+            // Grafana's store (pkg/services/ngalert/store/alert_rule.go, validateAlertRule):
+            // a title of at most 190 bytes; uids of at most 40 of [A-Za-z0-9_-].
+            assert!(
+                title.len() <= 190,
+                "{title}: title longer than Grafana's 190 bytes"
+            );
             let ruid = text(&r["uid"], "uid")?;
             assert!(ruid.len() <= 40, "{title}: uid longer than Grafana's 40");
+            assert!(
+                ruid.bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_'),
+                "{title}: uid {ruid:?} has characters Grafana refuses"
+            );
             assert!(uids.insert(ruid.to_owned()), "{title}: uid twice");
             let data = seq(&r["data"], "data")?;
             let mut nodes = BTreeMap::new();
@@ -430,6 +457,33 @@ fn grafana_rules(uid: &str) -> anyhow::Result<BTreeMap<String, String>> {
                 "{title}: severity {sev}"
             );
             text(&r["annotations"]["summary"], "summary")?;
+            // Grafana links a rule to a panel by two annotations, both or none; one alone
+            // fails alerting provisioning and with it Grafana's start
+            // (`SetDashboardAndPanelFromAnnotations`, pkg/services/ngalert/models/alert_rule.go:
+            // "both annotations __dashboardUid__ and __panelId__ must be specified"; the panel
+            // id parsed by strconv.ParseInt, "annotation __panelId__ must be a valid integer
+            // Panel ID"). Grafana does not look the panel up; here it must be a real one.
+            let dash = r["annotations"]["__dashboardUid__"].as_str();
+            let panel = r["annotations"]["__panelId__"].as_str();
+            assert_eq!(
+                dash.is_some(),
+                panel.is_some(),
+                "{title}: __dashboardUid__ and __panelId__ go together"
+            );
+            if let (Some(dash), Some(panel)) = (dash, panel) {
+                let id: i64 = panel
+                    .parse()
+                    .with_context(|| format!("{title}: __panelId__ {panel:?} is no integer"))?;
+                assert_eq!(
+                    Some(dash),
+                    dashboard["uid"].as_str(),
+                    "{title}: dashboard uid"
+                );
+                assert!(
+                    panel_ids.contains(&id),
+                    "{title}: panel {id} is not in the dashboard"
+                );
+            }
             out.insert(title, expr.with_context(|| "a rule without a query node")?);
         }
     }
@@ -920,7 +974,34 @@ fn docker_compose_accepts_every_file_combination() -> anyhow::Result<()> {
             args.extend(["-f", f]);
         }
         args.extend(["config", "-q"]);
-        tool(compose[0], "docker-compose", &args)?;
+        let with_password = Command::new(compose[0])
+            .args(&args)
+            .current_dir(workspace_root())
+            .env("GRAFANA_ADMIN_PASSWORD", "a-test-password")
+            .output()
+            .context("docker-compose is missing: apt-get install docker-compose")?;
+        assert!(
+            with_password.status.success(),
+            "{files:?}: {}",
+            String::from_utf8_lossy(&with_password.stderr)
+        );
+        // Grafana has no default admin password: compose.yaml refuses to start without one.
+        if files[0] == "compose.yaml" {
+            let without = Command::new(compose[0])
+                .args(&args)
+                .current_dir(workspace_root())
+                .env_remove("GRAFANA_ADMIN_PASSWORD")
+                .output()?;
+            assert!(
+                !without.status.success(),
+                "{files:?} accepted no Grafana password"
+            );
+            assert!(
+                String::from_utf8_lossy(&without.stderr).contains("GRAFANA_ADMIN_PASSWORD"),
+                "{}",
+                String::from_utf8_lossy(&without.stderr)
+            );
+        }
     }
     Ok(())
 }

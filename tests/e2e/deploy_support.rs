@@ -112,6 +112,8 @@ impl Project {
             c.arg("-f").arg(f);
         }
         c.args(args).current_dir(workspace_root());
+        // compose.yaml has no default Grafana password; the tests never start Grafana.
+        c.env("GRAFANA_ADMIN_PASSWORD", "only-for-the-compose-tests");
         for (k, v) in &self.env {
             c.env(k, v);
         }

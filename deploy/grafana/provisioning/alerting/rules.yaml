@@ -38,6 +38,7 @@ groups:
           summary: "Surface defect found in cell {{ $labels.cell }}"
           description: "alerting raised a defect alert in the last 5 minutes; class, layer, window and location are on the dashboard."
           __dashboardUid__: layerguard-cell
+          __panelId__: "20"
       - uid: layerguard-pause-not-acknowledged
         title: Pause not acknowledged
         condition: C
@@ -67,6 +68,7 @@ groups:
           summary: "A pause in cell {{ $labels.cell }} was not acknowledged"
           description: "robot-io did not acknowledge a pause before its deadline: stop the cell by hand."
           __dashboardUid__: layerguard-cell
+          __panelId__: "4"
       - uid: layerguard-pipeline-down
         title: Pipeline down
         condition: C
@@ -96,6 +98,7 @@ groups:
           summary: "Pipeline down in cell {{ $labels.cell }}"
           description: "A watched service lost its liveliness token (died or link cut) or reports went silent while the laser was on."
           __dashboardUid__: layerguard-cell
+          __panelId__: "5"
       - uid: layerguard-profiles-dropped
         title: Profiles dropped
         condition: C
@@ -125,6 +128,7 @@ groups:
           summary: "Profiles lost in cell {{ $labels.cell }}"
           description: "The sensor lost profiles, the profiler dropped buffers or pose fusion dropped profiles for a minute."
           __dashboardUid__: layerguard-cell
+          __panelId__: "16"
       - uid: layerguard-windows-dropped
         title: Windows dropped
         condition: C
@@ -154,6 +158,7 @@ groups:
           summary: "Analysis windows dropped in cell {{ $labels.cell }}"
           description: "cleaning or inspector dropped whole windows: those parts of the surface went unjudged."
           __dashboardUid__: layerguard-cell
+          __panelId__: "16"
       - uid: layerguard-latency-high
         title: End-to-end latency high
         condition: C
@@ -183,3 +188,4 @@ groups:
           summary: "End-to-end latency high in cell {{ $labels.cell }}"
           description: "p99 from a window's newest profile to its defect report is above 0.5 s (aim 0.25 s)."
           __dashboardUid__: layerguard-cell
+          __panelId__: "13"

@@ -1,5 +1,5 @@
 # Grafana dashboard provider: loads deploy/grafana/dashboards/*.json (mounted at
-# /var/lib/grafana/dashboards by compose.yaml) into the folder "layerguard".
+# /etc/grafana/dashboards by compose.yaml) into the folder "layerguard".
 apiVersion: 1
 providers:
   - name: layerguard
@@ -10,5 +10,5 @@ providers:
     allowUiUpdates: false
     updateIntervalSeconds: 30
     options:
-      path: /var/lib/grafana/dashboards
+      path: /etc/grafana/dashboards
       foldersFromFilesStructure: false
