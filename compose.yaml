@@ -159,6 +159,20 @@ services:
       <<: *health
       test: [CMD, wget, -q, -O, /dev/null, "http://127.0.0.1:9090/-/ready"]
 
+  alertmanager:
+    # Routes Prometheus's alerts (deploy/alertmanager/alertmanager.yml) to the operator's
+    # webhooks; its UI on http://127.0.0.1:9093.
+    image: ${LAYERGUARD_ALERTMANAGER_IMAGE:-prom/alertmanager:v0.27.0}
+    restart: unless-stopped
+    command: [--config.file=/etc/alertmanager/alertmanager.yml, --storage.path=/alertmanager]
+    volumes:
+      - ./deploy/alertmanager:/etc/alertmanager:ro
+      - alertmanager-data:/alertmanager
+    ports: ["127.0.0.1:9093:9093"]
+    healthcheck:
+      <<: *health
+      test: [CMD, wget, -q, -O, /dev/null, "http://127.0.0.1:9093/-/healthy"]
+
   grafana:
     image: ${LAYERGUARD_GRAFANA_IMAGE:-grafana/grafana:11.6.0}
     restart: unless-stopped
@@ -185,3 +199,4 @@ services:
 
 volumes:
   grafana-data:
+  alertmanager-data:

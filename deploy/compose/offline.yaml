@@ -25,3 +25,7 @@ services:
     image: ${LAYERGUARD_PROMETHEUS_IMAGE:-layerguard-prometheus:offline}
   grafana:
     profiles: [grafana]
+  # Not in the offline images yet: started only when asked for (--profile alertmanager) on a
+  # machine that can pull prom/alertmanager.
+  alertmanager:
+    profiles: [alertmanager]

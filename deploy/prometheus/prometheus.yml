@@ -14,6 +14,13 @@ global:
 rule_files:
   - rules.yml
 
+# Firing alerts go to Alertmanager (deploy/alertmanager/alertmanager.yml), which routes them
+# to a person. compose.yaml's service name; elsewhere the host that runs it.
+alerting:
+  alertmanagers:
+    - static_configs:
+        - targets: ["alertmanager:9093"]
+
 scrape_configs:
   - job_name: prometheus
     static_configs:

@@ -1005,3 +1005,68 @@ fn docker_compose_accepts_every_file_combination() -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[test]
+fn alertmanager_routes_critical_alerts_to_the_pager_and_inhibits_service_down() -> anyhow::Result<()>
+{
+    const AM: &str = "deploy/alertmanager/alertmanager.yml";
+    let check = tool(
+        "amtool",
+        "prometheus-alertmanager",
+        &["check-config", AM],
+    )?;
+    assert!(check.contains("SUCCESS"), "{check}");
+    // Every alert of rules.yml, with its severity, reaches the receiver its severity routes
+    // to, as Alertmanager's own router resolves it.
+    let routes = |labels: &[String]| -> anyhow::Result<String> {
+        let mut args = vec!["config", "routes", "test", "--config.file", AM];
+        args.extend(labels.iter().map(String::as_str));
+        Ok(tool("amtool", "prometheus-alertmanager", &args)?
+            .lines()
+            .filter(|l| !l.starts_with("Warning"))
+            .collect::<String>()
+            .trim()
+            .to_owned())
+    };
+    let alerts = prometheus_alerts()?;
+    assert!(alerts.len() >= 7, "{alerts:?}");
+    for (name, severity) in [
+        ("DefectFound", "critical"),
+        ("PauseNotAcknowledged", "critical"),
+        ("PipelineDown", "critical"),
+        ("ServiceDown", "critical"),
+        ("ProfilesDropped", "warning"),
+    ] {
+        assert!(alerts.contains_key(name), "rules.yml has no {name}");
+        let receiver = routes(&[
+            format!("alertname={name}"),
+            format!("severity={severity}"),
+            "cell=cell-1".into(),
+        ])?;
+        let want = if severity == "critical" {
+            "operator-pager"
+        } else {
+            "operator-chat"
+        };
+        assert_eq!(receiver, want, "{name} ({severity})");
+    }
+    // Alerts reach Prometheus's Alertmanager, and PipelineDown silences its cell's
+    // ServiceDown.
+    let prom = yaml("deploy/prometheus/prometheus.yml")?;
+    let targets = &prom["alerting"]["alertmanagers"][0]["static_configs"][0]["targets"];
+    assert_eq!(
+        seq(targets, "alertmanager targets")?[0].as_str(),
+        Some("alertmanager:9093")
+    );
+    let am = yaml(AM)?;
+    let inhibit = seq(&am["inhibit_rules"], "inhibit_rules")?;
+    assert!(
+        inhibit.iter().any(|r| {
+            format!("{:?}", r["source_matchers"]).contains("PipelineDown")
+                && format!("{:?}", r["target_matchers"]).contains("ServiceDown")
+                && format!("{:?}", r["equal"]).contains("cell")
+        }),
+        "{inhibit:?}"
+    );
+    Ok(())
+}
