@@ -528,6 +528,18 @@ mod tests {
         (0.05 + 0.1 * i as f32, 0.05 + 0.1 * j as f32)
     }
 
+    /// An `nx` x `ny` grid of points 0.1 mm apart at `z(x, y)` plus a 0.01 mm texture.
+    fn textured(nx: usize, ny: usize, z: impl Fn(f32, f32) -> f32) -> Vec<Point3<f32>> {
+        let mut pts = Vec::with_capacity(nx * ny);
+        for i in 0..nx {
+            for j in 0..ny {
+                let (x, y) = (0.05 + 0.1 * i as f32, 0.05 + 0.1 * j as f32);
+                pts.push(Point3::new(x, y, z(x, y) + 0.01 * ((i + j) % 3) as f32));
+            }
+        }
+        pts
+    }
+
     /// A 10 x 10 mm top, one point per 0.1 mm at the centres of a 0.2 mm grid's quarter cells,
     /// at `z(i, j)`; `None` leaves the point out.
     fn top(z: impl Fn(usize, usize) -> Option<f32>) -> Vec<Point3<f32>> {
@@ -847,16 +859,10 @@ mod tests {
         // outer 0.5 mm. Too little of the rim rolls to measure a profile, so that rim is left
         // below -t/2, and it lies within the 0.6 mm edge band: roll-off, not a dent. (A band
         // rounded down to two cells made this a dent and paused the demo's clean block.)
-        let mut pts = Vec::new();
-        for i in 0..30 {
-            for j in 0..200 {
-                let (x, y) = (0.05 + 0.1 * i as f32, 0.05 + 0.1 * j as f32);
-                let d = y.min(20.0 - y);
-                let roll = if d < 1.0 { -0.25 * (1.0 - d) } else { 0.0 };
-                let texture = 0.01 * ((i + j) % 3) as f32;
-                pts.push(Point3::new(x, y, roll + texture));
-            }
-        }
+        let pts = textured(30, 200, |_, y| {
+            let d = y.min(20.0 - y);
+            if d < 1.0 { -0.25 * (1.0 - d) } else { 0.0 }
+        });
         let id = identify(&pts, None, &given(0.6)).expect("identify");
         let defects: Vec<&Region> = id.defect_regions().collect();
         assert!(defects.is_empty(), "{defects:?}");
@@ -869,16 +875,10 @@ mod tests {
         // band. The other border (y = 0) does not roll (the sensor's far side), so the rolling
         // rim is a small share, and most of the rim within 10 mm of it is the cut ends. Along
         // its own side it dips corner to corner and rises inwards: roll-off, lifted.
-        let mut pts = Vec::new();
-        for i in 0..120 {
-            for j in 0..250 {
-                let (x, y) = (0.05 + 0.1 * i as f32, 0.05 + 0.1 * j as f32);
-                let d = 25.0 - y;
-                let roll = if d < 1.5 { -0.3 * (1.0 - d / 1.5) } else { 0.0 };
-                let texture = 0.01 * ((i + j) % 3) as f32;
-                pts.push(Point3::new(x, y, roll + texture));
-            }
-        }
+        let pts = textured(120, 250, |_, y| {
+            let d = 25.0 - y;
+            if d < 1.5 { -0.3 * (1.0 - d / 1.5) } else { 0.0 }
+        });
         let id = identify(&pts, None, &given(0.6)).expect("identify");
         let defects: Vec<&Region> = id.defect_regions().collect();
         assert!(defects.is_empty(), "{defects:?}");
@@ -889,16 +889,10 @@ mod tests {
         // A wall top 3 mm wide and 30 mm long at z = 5 with a trench 1.6 mm wide along its
         // middle, 0.5 mm deep: half the top. The robust least-squares plane sits under the
         // top, and the shoulders would read as two bulges.
-        let mut pts = Vec::new();
-        for i in 0..300 {
-            for j in 0..30 {
-                let (x, y) = (0.05 + 0.1 * i as f32, 0.05 + 0.1 * j as f32);
-                let q = ((y - 1.5) / 0.8).abs();
-                let trench = if q < 1.0 { -0.5 * (1.0 - q * q) } else { 0.0 };
-                let texture = 0.01 * ((i + j) % 3) as f32;
-                pts.push(Point3::new(x, y, 5.0 + trench + texture));
-            }
-        }
+        let pts = textured(300, 30, |_, y| {
+            let q = ((y - 1.5) / 0.8).abs();
+            5.0 + if q < 1.0 { -0.5 * (1.0 - q * q) } else { 0.0 }
+        });
         let params = IdentifyParams::new()
             .edge_band(0.0)
             .check()
