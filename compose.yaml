@@ -1,6 +1,6 @@
 # A simulated layerguard cell in containers: the Zenoh router (`zenohd`, run by
 # `layerguard router`), the robot-controller and profiler emulators, the six services,
-# Prometheus and Grafana. docs/deployment.md has the commands.
+# Prometheus, Alertmanager and Grafana. The README (Deployment) has the commands.
 #
 #   online:  docker compose up --build -d          (builds deploy/docker/Dockerfile, pulls
 #                                                   prom/prometheus and grafana/grafana)
