@@ -100,7 +100,8 @@
 //! | set tool (6) | `6 215.7 -22.4 473.8 0.5 0 -0.86603 0 #` | `6 1 ` | `currentTool.tframe` = x y z q1 q2 q3 q4, relative to the flange (`tool0`), mm |
 //! | set work object (7) | `7 1655 -87 932 1 0 0 0 #` | `7 1 ` | `currentWobj.oframe`; `uframe` keeps its value (identity in aimen `COMMON.sys`) |
 //! | set speed (8) | `8 25 50 50 100 #` | `8 1 ` | `v_tcp` mm/s, `v_ori` °/s, `v_leax` mm/s, `v_reax` °/s; two parameters set only the first two; applies to moves queued later |
-//! | force analog output (86) | `86 0 0 #` | `86 1 BUFFER_OK` | `SetAO` now, on the signal at `CASE params{1}` |
+//! | force group output (85) | `85 1 0 #` | `85 1 BUFFER_OK` | `SetGO` now, on the group at `CASE params{1}` (1: `GO_FL_PotenciaLaser1`, the laser power) |
+//! | force analog output (86) | `86 0 0 #` | `86 1 BUFFER_OK` | `SetAO` now, on the signal at `CASE params{1}` (0: `AoGTV_ExternDisk`) |
 //! | force digital output (87) | `87 14 0 #` | `87 1 BUFFER_OK` | `SetDO` now, value `params{2} <> 0` |
 //! | cancel motion (100) | `100 #` | `100 1 ` | see below |
 //! | close (99) | `99 #` | none; the server closes the socket | `FullReset`, close, listen again |
@@ -108,7 +109,7 @@
 //! Quaternions are RAPID's `orient`: `q1` is the scalar part, then `q2 q3 q4` the vector
 //! part (w, x, y, z). Lengths are mm, angles degrees.
 //!
-//! Replies of 86 and 87: the module first checks that the motion buffer (a ring of 49
+//! Replies of 85, 86 and 87: the module first checks that the motion buffer (a ring of 49
 //! commands shared with `SERVER_motion.mod`) is not full, then the index:
 //!
 //! | reply | meaning |
@@ -121,17 +122,19 @@
 //! The output tables are site-specific ("fill in the AO you want this to switch", aimen
 //! `abb.py`). In aimen's `SERVER_command.mod`, code 86 has `0 AoGTV_ExternDisk`, `1
 //! AoGTV_ExternMassflow`; code 87 has nineteen entries, among them `14 TdoLaserOn` and `18
-//! TdoPStartStat`. The laser power output of a cell like the paper's (power set by an
-//! analog signal) is one entry of the 86 table: which index is configuration, not
-//! protocol.
+//! TdoPStartStat`; code 85 has `0 GO_FL_Programa`, `1 GO_FL_PotenciaLaser1` (the laser
+//! power, a 16-bit group), `2 GoTPSJobL`, `3 TGOPROGRAM_No` ([`io`]). A cell whose power is
+//! an analog signal (like the paper's) has it in the 86 table instead: which output and
+//! index is configuration (robot-io's IO map), not protocol.
 //!
 //! Cancel motion (100): the command task empties the motion buffer
 //! (`n_cartesian_command := n_cartesian_motion`) and raises `cancel_motion`; the motion
 //! task's trap (aimen `SERVER_motion.mod`, `new_cancel_motion_handler`) sets
 //! `Do_FL_RayoLaserEnc`, `TdoPStartStat`, `doGTV_StartExtern`, `doGTV_Stop` and
 //! `doTPSWireF` to 0, stops the robot where it is (`StopMove`, `StartMove`) and restarts
-//! the motion task (`ExitCycle`). It does not touch the analog outputs or `TdoLaserOn`: to
-//! take the laser down, also send `86 <power> 0 #` and `87 <laser on> 0 #`.
+//! the motion task (`ExitCycle`). It does not touch the group and analog outputs or
+//! `TdoLaserOn`: to take the laser down, also send `85 1 0 #` (the power) and `87 14 0 #`
+//! (laser on) on a stock controller.
 //!
 //! `FullReset` (aimen `SERVER_command.mod`) cancels motion the same way and sets
 //! `Do_FL_RayoLaserEnc`, `TdoPStartStat`, `DoWeldGas`, `DoRootGas`, `DoCossJet`,
