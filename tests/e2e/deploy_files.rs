@@ -1010,11 +1010,7 @@ fn docker_compose_accepts_every_file_combination() -> anyhow::Result<()> {
 fn alertmanager_routes_critical_alerts_to_the_pager_and_inhibits_service_down() -> anyhow::Result<()>
 {
     const AM: &str = "deploy/alertmanager/alertmanager.yml";
-    let check = tool(
-        "amtool",
-        "prometheus-alertmanager",
-        &["check-config", AM],
-    )?;
+    let check = tool("amtool", "prometheus-alertmanager", &["check-config", AM])?;
     assert!(check.contains("SUCCESS"), "{check}");
     // Every alert of rules.yml, with its severity, reaches the receiver its severity routes
     // to, as Alertmanager's own router resolves it.

@@ -53,6 +53,36 @@ fn emulator(p: &Ports, dir: &Path) -> anyhow::Result<Proc> {
     Ok(e)
 }
 
+/// A router, free ports, a runtime and a client session for cell `name`: what every test
+/// here starts from.
+struct Bus {
+    dir: tempfile::TempDir,
+    router: Router,
+    p: Ports,
+    rt: tokio::runtime::Runtime,
+    session: zenoh::Session,
+    cell: Cell,
+}
+
+impl Bus {
+    fn new(name: &str) -> anyhow::Result<Self> {
+        let dir = tempfile::tempdir()?;
+        let router = Router::start(dir.path())?;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()?;
+        let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
+        Ok(Self {
+            dir,
+            router,
+            p: ports(),
+            rt,
+            session,
+            cell: Cell::new(name)?,
+        })
+    }
+}
+
 /// robot-io with `extra` appended to its config.
 fn robot_io(
     p: &Ports,
@@ -128,15 +158,15 @@ fn command(
 
 #[test]
 fn state_flows_and_a_pause_stops_the_robot_with_the_laser_outputs_off() -> anyhow::Result<()> {
-    let dir = tempfile::tempdir()?;
-    let router = Router::start(dir.path())?;
-    let p = ports();
+    let Bus {
+        dir,
+        router,
+        p,
+        rt,
+        session,
+        cell,
+    } = Bus::new("rio1")?;
     let _emu = emulator(&p, dir.path())?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
-    let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
-    let cell = Cell::new("rio1")?;
     let states = rt.block_on(Collected::<RobotState>::on(&session, cell.robot_state()))?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let mut rio = robot_io(&p, &router, "rio1", "", dir.path())?;
@@ -202,15 +232,15 @@ fn state_flows_and_a_pause_stops_the_robot_with_the_laser_outputs_off() -> anyho
 #[test]
 fn the_emulator_killed_and_restarted_mid_stream_is_survived_without_a_bogus_pose()
 -> anyhow::Result<()> {
-    let dir = tempfile::tempdir()?;
-    let router = Router::start(dir.path())?;
-    let p = ports();
+    let Bus {
+        dir,
+        router,
+        p,
+        rt,
+        session,
+        cell,
+    } = Bus::new("rio2")?;
     let mut emu = emulator(&p, dir.path())?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
-    let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
-    let cell = Cell::new("rio2")?;
     let states = rt.block_on(Collected::<RobotState>::on(&session, cell.robot_state()))?;
     let mut rio = robot_io(&p, &router, "rio2", "", dir.path())?;
     wait_until(Duration::from_secs(30), "state samples", || {
@@ -332,15 +362,15 @@ fn a_garbage_reply_is_an_error_and_never_acknowledged() -> anyhow::Result<()> {
 
 #[test]
 fn a_spoofed_stop_with_the_pause_id_does_not_stand_in_for_the_pause() -> anyhow::Result<()> {
-    let dir = tempfile::tempdir()?;
-    let router = Router::start(dir.path())?;
-    let p = ports();
+    let Bus {
+        dir,
+        router,
+        p,
+        rt,
+        session,
+        cell,
+    } = Bus::new("rio7")?;
     let _emu = emulator(&p, dir.path())?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
-    let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
-    let cell = Cell::new("rio7")?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let _rio = robot_io(&p, &router, "rio7", "", dir.path())?;
     // A peer sends a stop with the id and requester the next pause will carry ...
@@ -410,15 +440,15 @@ fn a_config_that_would_break_the_pause_refuses_the_start_with_the_reason() -> an
 #[test]
 fn a_command_the_controller_refuses_is_not_acknowledged_and_the_other_steps_still_run()
 -> anyhow::Result<()> {
-    let dir = tempfile::tempdir()?;
-    let router = Router::start(dir.path())?;
-    let p = ports();
+    let Bus {
+        dir,
+        router,
+        p,
+        rt,
+        session,
+        cell,
+    } = Bus::new("rio4")?;
     let _emu = emulator(&p, dir.path())?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
-    let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
-    let cell = Cell::new("rio4")?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     // A laser-off output at an index the controller's table does not have: code 87 is
     // refused ("87 0 BUFFER_OK").
