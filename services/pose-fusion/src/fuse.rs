@@ -154,6 +154,10 @@ pub struct Fuser {
     chunk_started: Option<u64>,
 }
 
+/// How far ahead of this host's clock a robot state may be stamped, ns (the hosts are
+/// NTP/PTP-synchronised to well under this).
+pub const MAX_STATE_AHEAD_NS: u64 = 1_000_000_000;
+
 impl Fuser {
     /// A fuser for a sensor mounted at `mount` (`T_S^T`).
     pub fn new(params: FuseParams, mount: Isometry3<f64>) -> Self {
@@ -186,6 +190,17 @@ impl Fuser {
         while self.samples.front().is_some_and(|s| s.t + keep < t_ns) {
             self.samples.pop_front();
         }
+    }
+
+    /// [`Fuser::push_state`] for a sample as it arrives at `now_ns`: one stamped more than
+    /// [`MAX_STATE_AHEAD_NS`] ahead of the host clock is refused (`false`). Kept, it would
+    /// make every later sample look out of order and stall fusion for good.
+    pub fn push_arriving_state(&mut self, t_ns: u64, tcp: Isometry3<f64>, now_ns: u64) -> bool {
+        if t_ns > now_ns.saturating_add(MAX_STATE_AHEAD_NS) {
+            return false;
+        }
+        self.push_state(t_ns, tcp);
+        true
     }
 
     /// Adds a profile acquired at `t_ns` (sensor clock, mapped to the host clock).
@@ -338,6 +353,26 @@ mod tests {
         assert!((p.cast::<f64>() - truth).norm() < 1e-5, "{p} vs {truth}");
         assert!((out.chunks[0].profiles[0].odometer_mm - 0.025).abs() < 1e-9);
         assert_eq!(out.chunks[0].max_pose_gap_ns, 4 * MS);
+    }
+
+    #[test]
+    fn a_state_from_the_future_is_refused_and_fusion_goes_on() {
+        let mut f = fuser();
+        let now = 1000 * MS;
+        // A spoofed or broken sample stamped a year ahead.
+        let year = 365 * 24 * 3600 * 1000 * MS;
+        assert!(!f.push_arriving_state(now + year, tcp_at(5.0), now));
+        assert!(f.push_arriving_state(now, tcp_at(0.0), now));
+        assert!(f.push_arriving_state(now + 4 * MS, tcp_at(0.1), now + 4 * MS));
+        f.push_profile(now + MS, vec![[0.0, 0.0]]);
+        assert_eq!(f.poll(now + 5 * MS).chunks.len(), 1, "fused as usual");
+        // Kept, the same sample would have stalled it: every later one is older.
+        let mut stalled = fuser();
+        stalled.push_state(now + year, tcp_at(5.0));
+        stalled.push_state(now, tcp_at(0.0));
+        stalled.push_state(now + 4 * MS, tcp_at(0.1));
+        stalled.push_profile(now + MS, vec![[0.0, 0.0]]);
+        assert!(stalled.poll(now + 5 * MS).chunks.is_empty());
     }
 
     #[test]

@@ -120,7 +120,11 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
             _ = svc.shutdown.wait() => break,
             s = states.recv() => {
                 match s.tcp.to_isometry() {
-                    Some(tcp) => fuser.push_state(s.header.stamp_ns, tcp),
+                    Some(tcp) => {
+                        if !fuser.push_arriving_state(s.header.stamp_ns, tcp, now_ns()) {
+                            dropped.with_label_values(&["state_in_the_future"]).inc();
+                        }
+                    }
                     None => dropped.with_label_values(&["bad_robot_pose"]).inc(),
                 }
                 svc.health.set_ok();
