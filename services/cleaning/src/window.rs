@@ -315,6 +315,18 @@ mod tests {
 
     const S: u64 = 1_000_000_000;
 
+    /// A track-mode windower (`idle_close_s` 1 s).
+    fn track(length_mm: f64, overlap_mm: f64) -> Windower {
+        let mode = WindowMode::Track {
+            length_mm,
+            overlap_mm,
+            idle_close_s: 1.0,
+        }
+        .check()
+        .expect("valid");
+        Windower::new(mode)
+    }
+
     /// One profile per 0.1 mm of track, one point per profile at x = odometer.
     fn chunk(from_mm: f64, n: usize) -> (Vec<ProfileSpan>, Vec<Point3<f32>>) {
         let spans = (0..n)
@@ -349,14 +361,7 @@ mod tests {
     fn a_defect_on_a_boundary_is_whole_in_one_window() {
         // Windows of 25 mm with 10 mm overlap: boundaries every 15 mm. A 6 mm defect
         // straddling the boundary at 25 mm (22..28 mm) must be whole in some window.
-        let mode = WindowMode::Track {
-            length_mm: 25.0,
-            overlap_mm: 10.0,
-            idle_close_s: 1.0,
-        }
-        .check()
-        .expect("valid");
-        let mut w = Windower::new(mode);
+        let mut w = track(25.0, 10.0);
         let mut closed = Vec::new();
         for c in 0..10u64 {
             let (s, p) = chunk(c as f64 * 10.0, 100);
@@ -388,14 +393,7 @@ mod tests {
     #[test]
     fn an_absurd_odometer_is_refused_and_windowing_goes_on() {
         // One profile at 1e300 mm (or NaN) used to open windows for ever (a pegged worker).
-        let mode = WindowMode::Track {
-            length_mm: 25.0,
-            overlap_mm: 5.0,
-            idle_close_s: 1.0,
-        }
-        .check()
-        .expect("valid");
-        let mut w = Windower::new(mode);
+        let mut w = track(25.0, 5.0);
         let mut closed = Vec::new();
         let (s, p) = chunk(0.0, 100);
         closed.extend(w.push(0, &s, &p, 0));
@@ -426,14 +424,7 @@ mod tests {
 
     #[test]
     fn a_large_jump_skips_the_windows_in_between_at_once() {
-        let mode = WindowMode::Track {
-            length_mm: 12.0,
-            overlap_mm: 6.0,
-            idle_close_s: 1.0,
-        }
-        .check()
-        .expect("valid");
-        let mut w = Windower::new(mode);
+        let mut w = track(12.0, 6.0);
         let (s, p) = chunk(0.0, 10);
         w.push(0, &s, &p, 0);
         // 9 m further on (a long travel move): the windows it opens are the two holding it.
