@@ -327,6 +327,19 @@ mod tests {
         Windower::new(mode)
     }
 
+    /// Each of the `n` points of [`chunk`]s from 0 mm (x = 0, 0.1, …) is in some window.
+    fn assert_every_point_kept(closed: &[Window], n: usize) {
+        for i in 0..n {
+            let x = (i as f64 * 0.1) as f32;
+            assert!(
+                closed
+                    .iter()
+                    .any(|win| win.points.iter().any(|p| (p.x - x).abs() < 1e-4)),
+                "lost {x}"
+            );
+        }
+    }
+
     /// One profile per 0.1 mm of track, one point per profile at x = odometer.
     fn chunk(from_mm: f64, n: usize) -> (Vec<ProfileSpan>, Vec<Point3<f32>>) {
         let spans = (0..n)
@@ -374,15 +387,7 @@ mod tests {
         });
         assert!(whole, "no window holds 22..28 mm");
         // Every point is in at least one window, none is lost.
-        for i in 0..1000 {
-            let x = (i as f64 * 0.1) as f32;
-            assert!(
-                closed
-                    .iter()
-                    .any(|win| win.points.iter().any(|p| (p.x - x).abs() < 1e-4)),
-                "lost {x}"
-            );
-        }
+        assert_every_point_kept(&closed, 1000);
         // Windows are at most 25 mm long.
         for win in &closed {
             let [a, b] = win.odometer();
@@ -409,16 +414,8 @@ mod tests {
         }
         closed.extend(w.tick(10 * S));
         assert!(closed.len() >= 4, "{} windows", closed.len());
-        // No window holds a refused profile's point, and every good point is in one.
-        for i in 0..1000 {
-            let x = (i as f64 * 0.1) as f32;
-            assert!(
-                closed
-                    .iter()
-                    .any(|win| win.points.iter().any(|p| (p.x - x).abs() < 1e-4)),
-                "lost {x}"
-            );
-        }
+        // Every good point is in a window.
+        assert_every_point_kept(&closed, 1000);
         assert!(closed.iter().all(|win| win.profiles.len() <= 250 + 1));
     }
 
