@@ -1,16 +1,18 @@
 # A simulated layerguard cell in containers: the Zenoh router (`zenohd`, run by
 # `layerguard router`), the robot-controller and profiler emulators, the six services,
-# Prometheus, Alertmanager and Grafana. The README (Deployment) has the commands.
+# Prometheus, Alertmanager, the alert inbox its notifications go to, and Grafana. The
+# README (Deployment) has the commands.
 #
 #   online:  docker compose up --build -d          (builds deploy/docker/Dockerfile, pulls
-#                                                   prom/prometheus and grafana/grafana)
+#                                                   prom/prometheus, prom/alertmanager and
+#                                                   grafana/grafana)
 #   offline: deploy/docker/build-offline.sh
 #            docker-compose -f compose.yaml -f deploy/compose/offline.yaml up -d
 #
 # The robot emulator starts printing the scene (LAYERGUARD_SCENE, default the bulge) when
 # robot-io connects, so robot-io starts last. Published ports are on 127.0.0.1 only:
-# Grafana 3000, Prometheus 9090, the router 7447, the robot emulator's sim link 5999, the
-# services' /metrics and /health 9101-9106.
+# Grafana 3000, Prometheus 9090, Alertmanager 9093, the alert inbox 9095, the router 7447,
+# the robot emulator's sim link 5999, the services' /metrics and /health 9101-9106.
 
 x-layerguard: &layerguard
   image: ${LAYERGUARD_IMAGE:-layerguard:latest}
@@ -161,17 +163,32 @@ services:
 
   alertmanager:
     # Routes Prometheus's alerts (deploy/alertmanager/alertmanager.yml) to the operator's
-    # webhooks; its UI on http://127.0.0.1:9093.
+    # webhooks; its UI on http://127.0.0.1:9093. One instance: no cluster port.
     image: ${LAYERGUARD_ALERTMANAGER_IMAGE:-prom/alertmanager:v0.27.0}
     restart: unless-stopped
-    command: [--config.file=/etc/alertmanager/alertmanager.yml, --storage.path=/alertmanager]
+    command: [--config.file=/etc/alertmanager/alertmanager.yml, --storage.path=/alertmanager,
+              --cluster.listen-address=]
     volumes:
       - ./deploy/alertmanager:/etc/alertmanager:ro
       - alertmanager-data:/alertmanager
     ports: ["127.0.0.1:9093:9093"]
+    depends_on:
+      alert-webhook: {condition: service_healthy}
     healthcheck:
       <<: *health
       test: [CMD, wget, -q, -O, /dev/null, "http://127.0.0.1:9093/-/healthy"]
+
+  alert-webhook:
+    # The default receiver of Alertmanager and Grafana: `layerguard alert-inbox` logs every
+    # notification (docker compose logs alert-webhook) and serves the newest on
+    # http://127.0.0.1:9095/notifications. Point the receivers at a chat or pager webhook
+    # to reach a phone (README, "Alerts on a phone").
+    <<: *layerguard
+    command: [layerguard, alert-inbox, --listen, "0.0.0.0:9095"]
+    ports: ["127.0.0.1:9095:9095"]
+    healthcheck:
+      <<: *health
+      test: [CMD, curl, -fsS, -o, /dev/null, "http://127.0.0.1:9095/health"]
 
   grafana:
     image: ${LAYERGUARD_GRAFANA_IMAGE:-grafana/grafana:11.6.0}
@@ -183,8 +200,8 @@ services:
       GF_AUTH_ANONYMOUS_ENABLED: ${GRAFANA_ANONYMOUS:-false}
       GF_DASHBOARDS_DEFAULT_HOME_DASHBOARD_PATH: /etc/grafana/dashboards/layerguard.json
       # Where the contact point (deploy/grafana/provisioning/alerting) posts alerts: your
-      # chat or pager webhook. The default goes nowhere; Grafana logs the failed delivery.
-      LAYERGUARD_ALERT_WEBHOOK_URL: ${LAYERGUARD_ALERT_WEBHOOK_URL:-http://127.0.0.1:9/layerguard}
+      # chat or pager webhook. By default the cell's alert inbox, which logs them.
+      LAYERGUARD_ALERT_WEBHOOK_URL: ${LAYERGUARD_ALERT_WEBHOOK_URL:-http://alert-webhook:9095/grafana}
     volumes:
       - ./deploy/grafana/provisioning:/etc/grafana/provisioning:ro
       - ./deploy/grafana/dashboards:/etc/grafana/dashboards:ro

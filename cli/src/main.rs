@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod alert_inbox;
 mod analyze;
 mod calibrate;
 mod clean;
@@ -40,6 +41,8 @@ enum Command {
     Calibrate(calibrate::Args),
     /// Run a Zenoh router for the cell (what zenohd does).
     Router(router::Args),
+    /// Listen for alert webhooks (Alertmanager, Grafana): log them, serve the newest.
+    AlertInbox(alert_inbox::Args),
 }
 
 fn main() -> ExitCode {
@@ -52,6 +55,7 @@ fn main() -> ExitCode {
         Command::Train(a) => train::run(a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::Router(a) => router::run(a),
+        Command::AlertInbox(a) => alert_inbox::run(a),
     };
     match result {
         Ok(code) => code,

@@ -21,11 +21,10 @@ services:
   pose-fusion: *offline
   profiler: *offline
   robot-io: *offline
+  alert-webhook: *offline
   prometheus:
     image: ${LAYERGUARD_PROMETHEUS_IMAGE:-layerguard-prometheus:offline}
+  alertmanager:
+    image: ${LAYERGUARD_ALERTMANAGER_IMAGE:-layerguard-alertmanager:offline}
   grafana:
     profiles: [grafana]
-  # Not in the offline images yet: started only when asked for (--profile alertmanager) on a
-  # machine that can pull prom/alertmanager.
-  alertmanager:
-    profiles: [alertmanager]

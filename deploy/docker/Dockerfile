@@ -7,7 +7,7 @@
 #   only the stages `app` needs.
 #
 #   offline (no registry, as on the CI machine): deploy/docker/build-offline.sh builds the
-#   targets `prebuilt` and `prometheus` FROM a Debian root made by debootstrap and
+#   targets `prebuilt`, `prometheus` and `alertmanager` FROM a Debian root made by debootstrap and
 #   `docker import`ed as RUNTIME_BASE, with the binaries built on the host in the build
 #   context's bin/. Those stages come before the builder on purpose: the legacy builder
 #   (docker-compose v1, Docker 20.10) builds every stage up to its target.
@@ -57,6 +57,15 @@ USER nobody
 EXPOSE 9090
 ENTRYPOINT ["/bin/prometheus"]
 CMD ["--config.file=/etc/prometheus/prometheus.yml", "--storage.tsdb.path=/prometheus"]
+
+# Offline Alertmanager: Debian's prometheus-alertmanager package, from the same base
+# (online, compose pulls prom/alertmanager instead; the flags are the same).
+FROM ${RUNTIME_BASE} AS alertmanager
+RUN mkdir -p /alertmanager && chown nobody:nogroup /alertmanager
+USER nobody
+EXPOSE 9093
+ENTRYPOINT ["/usr/bin/prometheus-alertmanager"]
+CMD ["--config.file=/etc/alertmanager/alertmanager.yml", "--storage.path=/alertmanager"]
 
 # Online: build the workspace.
 FROM ${RUST_IMAGE} AS builder

@@ -5,7 +5,9 @@
 #   2. layerguard:offline, target `prebuilt` of deploy/docker/Dockerfile FROM that base,
 #      with the binaries the host built (target/debug by default: this host is Debian 12
 #      too, so their glibc matches the base's);
-#   3. layerguard-prometheus:offline, target `prometheus`: Debian's prometheus package.
+#   3. layerguard-prometheus:offline, target `prometheus`: Debian's prometheus package;
+#   4. layerguard-alertmanager:offline, target `alertmanager`: Debian's
+#      prometheus-alertmanager package.
 # Idempotent: each image carries a label with the hash of what went into it and is
 # rebuilt only when that changed. Needs root (debootstrap), docker and debootstrap.
 #
@@ -21,11 +23,13 @@ work=${LAYERGUARD_OFFLINE_DIR:-$root/target/offline}
 mirror=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
 suite=bookworm
 # What the images need at run time beyond minbase: curl for the health checks, wget for
-# Prometheus's (the official image has only busybox wget), prometheus for its image.
-packages=ca-certificates,curl,wget,prometheus
+# Prometheus's and Alertmanager's (their official images have only busybox wget),
+# prometheus and prometheus-alertmanager for their images.
+packages=ca-certificates,curl,wget,prometheus,prometheus-alertmanager
 base=layerguard-base:bookworm
 app=${LAYERGUARD_IMAGE:-layerguard:offline}
 prom=${LAYERGUARD_PROMETHEUS_IMAGE:-layerguard-prometheus:offline}
+alertmanager=${LAYERGUARD_ALERTMANAGER_IMAGE:-layerguard-alertmanager:offline}
 binaries=(layerguard layerguard-robot-io layerguard-profiler layerguard-pose-fusion
     layerguard-cleaning layerguard-inspector layerguard-alerting
     layerguard-robot-emulator layerguard-profiler-emulator)
@@ -70,7 +74,7 @@ else
     rm -rf "$rootfs"
 fi
 
-# 2. and 3. The images, from a context of the binaries and the deploy files.
+# 2. to 4. The images, from a context of the binaries and the deploy files.
 context=$work/context
 rm -rf "$context"
 mkdir -p "$context/bin" "$context/deploy/docker"
@@ -103,5 +107,6 @@ build() { # image target
 }
 build "$app" prebuilt
 build "$prom" prometheus
+build "$alertmanager" alertmanager
 rm -rf "$context"
-say "images ready: $app $prom"
+say "images ready: $app $prom $alertmanager"

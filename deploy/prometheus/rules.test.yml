@@ -9,33 +9,49 @@ rule_files:
 evaluation_interval: 15s
 
 tests:
-  # DefectFound: the first defect of a run (a series that just appeared at 1) and a later
-  # one (1 -> 2) both fire; a defect 10 minutes old does not.
+  # DefectFound: fires for 2 minutes after a defect alert, naming where the defect is;
+  # resolves; fires again, with the new place, on the next defect (alerting keeps one
+  # series, the newest defect: the first goes stale when the second appears).
   - interval: 15s
     input_series:
-      - series: 'layerguard_alerting_alerts_total{job="layerguard",instance="alerting:9106",cell="cell-1",service="alerting",kind="defect",severity="critical"}'
-        values: '_x20 1x60 2x20'
+      - series: 'layerguard_alerting_last_defect_timestamp_seconds{job="layerguard",instance="alerting:9106",cell="cell-1",service="alerting",class="bulge",layer="7",window="42",x_mm="12.3",y_mm="-4.5",z_mm="3.1"}'
+        values: '_x20 300x19 stale'
+      - series: 'layerguard_alerting_last_defect_timestamp_seconds{job="layerguard",instance="alerting:9106",cell="cell-1",service="alerting",class="dent",layer="9",window="77",x_mm="-2.0",y_mm="8.0",z_mm="3.9"}'
+        values: '_x40 600x40'
       - series: 'layerguard_alerting_alerts_total{job="layerguard",instance="alerting:9106",cell="cell-1",service="alerting",kind="paused",severity="critical"}'
         values: '_x20 1x80'
     alert_rule_test:
-      - eval_time: 3m
+      - eval_time: 4m
         alertname: DefectFound
         exp_alerts: []
       - eval_time: 6m
         alertname: DefectFound
-        exp_alerts: &defect
+        exp_alerts:
           - exp_labels: {severity: critical, cell: cell-1}
             exp_annotations:
               summary: "Surface defect found in cell cell-1"
+              location: "x 12.3 mm, y -4.5 mm, z 3.1 mm (workpiece frame), layer 7"
               description: >-
-                alerting raised a defect alert in the last 5 minutes; the defect's class, layer,
-                window and location are in the `alerts` message and on the dashboard.
-      - eval_time: 15m
+                A bulge defect in window 42, layer 7, at x 12.3 mm, y -4.5 mm.
+                The pause decision and its acknowledgement are in the `alerts` messages and on
+                the dashboard.
+      - eval_time: 8m
         alertname: DefectFound
         exp_alerts: []
-      - eval_time: 22m
+      - eval_time: 11m
         alertname: DefectFound
-        exp_alerts: *defect
+        exp_alerts:
+          - exp_labels: {severity: critical, cell: cell-1}
+            exp_annotations:
+              summary: "Surface defect found in cell cell-1"
+              location: "x -2.0 mm, y 8.0 mm, z 3.9 mm (workpiece frame), layer 9"
+              description: >-
+                A dent defect in window 77, layer 9, at x -2.0 mm, y 8.0 mm.
+                The pause decision and its acknowledgement are in the `alerts` messages and on
+                the dashboard.
+      - eval_time: 13m
+        alertname: DefectFound
+        exp_alerts: []
       # A pause is no pause failure.
       - eval_time: 6m
         alertname: PauseNotAcknowledged

@@ -10,18 +10,21 @@
 groups:
   - name: layerguard
     rules:
+      # Fires for 2 minutes after each defect alert (alerting's gauge holds the newest
+      # one's time, and its labels where it is), then resolves: the robot stays paused
+      # until the operator resumes it, whatever the alert's state.
       - alert: DefectFound
-        expr: >
-          sum by (cell) (increase(layerguard_alerting_alerts_total{kind="defect"}[5m])) > 0
-          or sum by (cell) (layerguard_alerting_alerts_total{kind="defect"}
-            unless layerguard_alerting_alerts_total{kind="defect"} offset 5m) > 0
+        expr: (time() - max by (cell) (layerguard_alerting_last_defect_timestamp_seconds)) < 120
         labels:
           severity: critical
         annotations:
           summary: "Surface defect found in cell {{ $labels.cell }}"
+          location: >-
+            {{ with printf "topk(1, layerguard_alerting_last_defect_timestamp_seconds{cell=%q})" $labels.cell | query }}{{ with first . }}x {{ .Labels.x_mm }} mm, y {{ .Labels.y_mm }} mm, z {{ .Labels.z_mm }} mm (workpiece frame), layer {{ .Labels.layer }}{{ end }}{{ end }}
           description: >-
-            alerting raised a defect alert in the last 5 minutes; the defect's class, layer,
-            window and location are in the `alerts` message and on the dashboard.
+            {{ with printf "topk(1, layerguard_alerting_last_defect_timestamp_seconds{cell=%q})" $labels.cell | query }}{{ with first . }}A {{ .Labels.class }} defect in window {{ .Labels.window }}, layer {{ .Labels.layer }}, at x {{ .Labels.x_mm }} mm, y {{ .Labels.y_mm }} mm.{{ end }}{{ end }}
+            The pause decision and its acknowledgement are in the `alerts` messages and on
+            the dashboard.
 
       - alert: PauseNotAcknowledged
         expr: >

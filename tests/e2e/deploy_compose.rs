@@ -1,9 +1,11 @@
 //! compose.yaml on the Docker engine with the offline images (deploy/docker/build-offline.sh,
 //! deploy/compose/offline.yaml): every container starts, Prometheus in the stack scrapes
 //! every service (asked through its HTTP API), the simulated bulge pauses the emulated
-//! robot (read back from the robot emulator's sim link), and Prometheus fires DefectFound.
+//! robot (read back from the robot emulator's sim link), Prometheus fires DefectFound, and
+//! Alertmanager delivers it to the cell's alert inbox (a webhook listener, as a chat or
+//! pager would be): firing with the defect's place, then resolved.
 //!
-//! Uses the stack's fixed ports on 127.0.0.1 (9090, 5999, 9101-9106): it runs in the
+//! Uses the stack's fixed ports on 127.0.0.1 (9090, 9095, 5999, 9101-9106): it runs in the
 //! nextest group `cell`, one test at a time. The project is taken down at the end, also on
 //! failure. The phases' durations go to stderr (`--no-capture` shows them).
 
@@ -12,18 +14,22 @@ mod deploy_support;
 
 use std::collections::BTreeSet;
 use std::io::{Read, Write};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 use anyhow::{Context, bail};
 use deploy_support::{
     Project, RobotNow, build_offline_images, docker_and_compose, metric_at, robot_now, wait_for,
 };
+use layerguard_tests::http_get;
 use serde_json::Value;
 
 const PROMETHEUS: u16 = 9090;
 const SIM_LINK: u16 = 5999;
 const PROFILER: u16 = 9102;
 const ALERTING: u16 = 9106;
+const ALERT_INBOX: u16 = 9095;
+/// Containers of the offline stack: compose.yaml's services without Grafana.
+const CONTAINERS: usize = 12;
 const SERVICES: [&str; 6] = [
     "robot-io",
     "profiler",
@@ -95,6 +101,35 @@ fn defect_alert_firing() -> Result<Option<Value>, String> {
     }
 }
 
+/// The first DefectFound alert of cell-1 with `status` that Alertmanager posted to the alert
+/// inbox, with the time the inbox received it (Unix ms).
+fn delivered(status: &str) -> Result<Option<(Value, Value, u64)>, String> {
+    let body = http_get(ALERT_INBOX, "/notifications").map_err(|e| format!("{e:#}"))?;
+    let kept: Vec<Value> = serde_json::from_str(&body).map_err(|e| format!("{e}: {body}"))?;
+    for n in &kept {
+        let alerts = n["payload"]["alerts"]
+            .as_array()
+            .cloned()
+            .unwrap_or_default();
+        if let Some(a) = alerts.into_iter().find(|a| {
+            a["labels"]["alertname"] == "DefectFound"
+                && a["labels"]["cell"] == "cell-1"
+                && a["status"] == status
+        }) {
+            let at = n["received_unix_ms"].as_u64().unwrap_or_default();
+            return Ok(Some((n.clone(), a, at)));
+        }
+    }
+    Err(format!("{} notifications: {body}", kept.len()))
+}
+
+fn unix_ms() -> u64 {
+    SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .map(|d| d.as_millis() as u64)
+        .unwrap_or_default()
+}
+
 fn scenario(project: &Project) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let up = project.up()?;
@@ -124,6 +159,8 @@ fn scenario(project: &Project) -> anyhow::Result<()> {
             }
         },
     )?;
+    // Within 250 ms of the pause (the poll period above).
+    let paused_at_ms = unix_ms();
     eprintln!(
         "robot paused {:.1} s after up",
         (paused + targets).as_secs_f64()
@@ -159,18 +196,67 @@ fn scenario(project: &Project) -> anyhow::Result<()> {
     );
     assert_eq!(alert["labels"]["severity"], "critical");
 
+    // Prometheus -> Alertmanager -> the pager receiver's webhook: the alert inbox has it,
+    // with the cell, the severity and where the defect is.
+    let ((notification, firing, received_ms), _) = wait_for(
+        Duration::from_secs(60),
+        "Alertmanager to deliver DefectFound to the alert inbox",
+        || delivered("firing"),
+    )?;
+    let to_person = received_ms.saturating_sub(paused_at_ms);
+    eprintln!(
+        "DefectFound delivered to the inbox {:.1} s after the pause: {firing}",
+        to_person as f64 / 1e3
+    );
+    assert_eq!(notification["path"], "/pager", "critical goes to the pager");
+    assert_eq!(notification["payload"]["receiver"], "operator-pager");
+    assert_eq!(
+        notification["payload"]["version"], "4",
+        "Alertmanager's webhook"
+    );
+    assert_eq!(firing["labels"]["severity"], "critical");
+    let location = firing["annotations"]["location"]
+        .as_str()
+        .unwrap_or_default();
+    assert!(
+        location.starts_with("x ") && location.contains(" mm, y ") && location.contains("layer"),
+        "the notification says where the defect is: {firing}"
+    );
+    // Scrape 5 s + evaluation 5 s + the pager route's group_wait 0 s, with margin.
+    assert!(
+        to_person < 30_000,
+        "DefectFound reached the inbox {to_person} ms after the pause"
+    );
+    // The scene ends with the pause: no new defect, and 2 minutes after the last one the
+    // alert resolves, and the inbox hears so.
+    let ((_, resolved, resolved_ms), _) = wait_for(
+        Duration::from_secs(240),
+        "Alertmanager to deliver the resolved DefectFound",
+        || delivered("resolved"),
+    )?;
+    eprintln!(
+        "DefectFound resolved at the inbox {:.1} s after the pause",
+        resolved_ms.saturating_sub(paused_at_ms) as f64 / 1e3
+    );
+    assert_eq!(resolved["labels"]["cell"], "cell-1");
+    assert!(resolved_ms > received_ms);
+
     let restarts = project.restarts()?;
     assert!(
         restarts.iter().all(|(_, n, _)| *n == 0),
         "no container restarted: {restarts:?}"
     );
-    assert_eq!(restarts.len(), 10, "ten containers ran: {restarts:?}");
+    assert_eq!(
+        restarts.len(),
+        CONTAINERS,
+        "every container ran: {restarts:?}"
+    );
     eprintln!("scenario: {:.1} s", t0.elapsed().as_secs_f64());
     Ok(())
 }
 
 #[test]
-fn the_compose_cell_starts_pauses_on_the_bulge_and_prometheus_alerts() -> anyhow::Result<()> {
+fn the_compose_cell_pauses_on_the_bulge_and_alertmanager_tells_the_inbox() -> anyhow::Result<()> {
     let compose = docker_and_compose()?;
     let built = build_offline_images()?;
     eprintln!("offline images: {:.1} s", built.as_secs_f64());
@@ -184,6 +270,10 @@ fn the_compose_cell_starts_pauses_on_the_bulge_and_prometheus_alerts() -> anyhow
             (
                 "LAYERGUARD_PROMETHEUS_IMAGE",
                 "layerguard-prometheus:offline",
+            ),
+            (
+                "LAYERGUARD_ALERTMANAGER_IMAGE",
+                "layerguard-alertmanager:offline",
             ),
         ],
     )?;

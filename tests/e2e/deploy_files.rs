@@ -348,9 +348,28 @@ fn dashboard_queries(uid: &str) -> anyhow::Result<Vec<(String, String, String)>>
 
 /// Grafana's alert rules (title to expr of the query node), after checking their structure.
 fn grafana_rules(uid: &str) -> anyhow::Result<BTreeMap<String, String>> {
-    let f = yaml(RULES)?;
-    assert_eq!(f["apiVersion"].as_u64(), Some(1), "{RULES}: apiVersion");
     let dashboard: Value = serde_json::from_str(&read(DASHBOARD)?).context("dashboard JSON")?;
+    check_grafana_rules(&read(RULES)?, &dashboard, uid)
+}
+
+/// `ensure!` for two values, showing both.
+macro_rules! ensure_eq {
+    ($a:expr, $b:expr, $($msg:tt)+) => {{
+        let (a, b) = (&$a, &$b);
+        anyhow::ensure!(a == b, "{}: {a:?} is not {b:?}", format!($($msg)+));
+    }};
+}
+
+/// The checks Grafana applies when it provisions the alert rules of `rules` (the text of
+/// rules.yaml), against `dashboard` and the datasource `uid`: the first one that fails is
+/// the error, as Grafana's start would fail on it.
+fn check_grafana_rules(
+    rules: &str,
+    dashboard: &Value,
+    uid: &str,
+) -> anyhow::Result<BTreeMap<String, String>> {
+    let f: Yaml = serde_yaml::from_str(rules).context("rules YAML")?;
+    ensure_eq!(f["apiVersion"].as_u64(), Some(1), "{RULES}: apiVersion");
     let panel_ids: BTreeSet<i64> = dashboard["panels"]
         .as_array()
         .into_iter()
@@ -360,11 +379,11 @@ fn grafana_rules(uid: &str) -> anyhow::Result<BTreeMap<String, String>> {
     let mut out = BTreeMap::new();
     let mut uids = BTreeSet::new();
     for g in seq(&f["groups"], "groups")? {
-        assert!(g["orgId"].as_u64().is_some(), "group orgId");
+        anyhow::ensure!(g["orgId"].as_u64().is_some(), "group orgId");
         text(&g["name"], "group name")?;
         text(&g["folder"], "group folder")?;
         let interval = duration_s(text(&g["interval"], "interval")?);
-        assert!(
+        anyhow::ensure!(
             interval.is_some_and(|s| s > 0 && s % 10 == 0),
             "interval {interval:?}: Grafana needs a multiple of 10 s"
         );
@@ -372,28 +391,28 @@ fn grafana_rules(uid: &str) -> anyhow::Result<BTreeMap<String, String>> {
             let title = text(&r["title"], "title")?.to_owned();
             // Grafana's store (pkg/services/ngalert/store/alert_rule.go, validateAlertRule):
             // a title of at most 190 bytes; uids of at most 40 of [A-Za-z0-9_-].
-            assert!(
+            anyhow::ensure!(
                 title.len() <= 190,
                 "{title}: title longer than Grafana's 190 bytes"
             );
             let ruid = text(&r["uid"], "uid")?;
-            assert!(ruid.len() <= 40, "{title}: uid longer than Grafana's 40");
-            assert!(
+            anyhow::ensure!(ruid.len() <= 40, "{title}: uid longer than Grafana's 40");
+            anyhow::ensure!(
                 ruid.bytes()
                     .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_'),
                 "{title}: uid {ruid:?} has characters Grafana refuses"
             );
-            assert!(uids.insert(ruid.to_owned()), "{title}: uid twice");
+            anyhow::ensure!(uids.insert(ruid.to_owned()), "{title}: uid twice");
             let data = seq(&r["data"], "data")?;
             let mut nodes = BTreeMap::new();
             for n in data {
                 let rid = text(&n["refId"], "refId")?.to_owned();
-                assert_eq!(
+                ensure_eq!(
                     n["model"]["refId"].as_str(),
                     Some(rid.as_str()),
                     "{title}/{rid}: model refId"
                 );
-                assert!(
+                anyhow::ensure!(
                     nodes.insert(rid.clone(), n.clone()).is_none(),
                     "{title}: {rid} twice"
                 );
@@ -403,29 +422,29 @@ fn grafana_rules(uid: &str) -> anyhow::Result<BTreeMap<String, String>> {
                 match text(&n["datasourceUid"], "datasourceUid")? {
                     "__expr__" => {
                         let kind = text(&n["model"]["type"], "expression type")?;
-                        assert!(
+                        anyhow::ensure!(
                             ["threshold", "reduce", "math", "classic_conditions"].contains(&kind),
                             "{title}/{rid}: expression type {kind}"
                         );
                         let input = text(&n["model"]["expression"], "expression input")?;
-                        assert!(
+                        anyhow::ensure!(
                             nodes.contains_key(input),
                             "{title}/{rid}: input {input} is no node"
                         );
                         if kind == "threshold" {
                             let c = seq(&n["model"]["conditions"], "conditions")?;
                             let ev = &c[0]["evaluator"];
-                            assert!(
+                            anyhow::ensure!(
                                 ["gt", "lt", "within_range", "outside_range"]
                                     .contains(&text(&ev["type"], "evaluator")?)
                             );
-                            assert!(!seq(&ev["params"], "params")?.is_empty());
+                            anyhow::ensure!(!seq(&ev["params"], "params")?.is_empty());
                         }
                     }
                     ds => {
-                        assert_eq!(ds, uid, "{title}/{rid}: the provisioned datasource");
+                        ensure_eq!(ds, uid, "{title}/{rid}: the provisioned datasource");
                         let from = n["relativeTimeRange"]["from"].as_u64();
-                        assert!(
+                        anyhow::ensure!(
                             from.is_some_and(|f| f > 0),
                             "{title}/{rid}: relativeTimeRange"
                         );
@@ -433,26 +452,33 @@ fn grafana_rules(uid: &str) -> anyhow::Result<BTreeMap<String, String>> {
                     }
                 }
             }
+            // Provisioning maps each rule (pkg/services/provisioning/alerting/rules_types.go,
+            // AlertRuleV1.mapToModel): title, uid, condition, data and `for` must be set,
+            // noDataState and execErrState parse (NoDataStateFromString, ErrStateFromString in
+            // pkg/services/ngalert/models/alert_rule.go); the store then evaluates the
+            // condition, which must name a node of `data`.
             let cond = text(&r["condition"], "condition")?;
-            assert_eq!(
+            ensure_eq!(
                 nodes.get(cond).and_then(|n| n["datasourceUid"].as_str()),
                 Some("__expr__"),
                 "{title}: the condition is an expression node"
             );
-            assert!(
-                ["OK", "NoData", "Alerting", "KeepLast"]
-                    .contains(&text(&r["noDataState"], "noDataState")?)
+            let no_data = text(&r["noDataState"], "noDataState")?;
+            anyhow::ensure!(
+                ["OK", "NoData", "Alerting", "KeepLast"].contains(&no_data),
+                "{title}: noDataState {no_data:?}"
             );
-            assert!(
-                ["OK", "Error", "Alerting", "KeepLast"]
-                    .contains(&text(&r["execErrState"], "execErrState")?)
+            let exec_err = text(&r["execErrState"], "execErrState")?;
+            anyhow::ensure!(
+                ["OK", "Error", "Alerting", "KeepLast"].contains(&exec_err),
+                "{title}: execErrState {exec_err:?}"
             );
-            assert!(
+            anyhow::ensure!(
                 duration_s(text(&r["for"], "for")?).is_some(),
                 "{title}: for"
             );
             let sev = text(&r["labels"]["severity"], "severity")?;
-            assert!(
+            anyhow::ensure!(
                 ["critical", "warning"].contains(&sev),
                 "{title}: severity {sev}"
             );
@@ -465,7 +491,7 @@ fn grafana_rules(uid: &str) -> anyhow::Result<BTreeMap<String, String>> {
             // Panel ID"). Grafana does not look the panel up; here it must be a real one.
             let dash = r["annotations"]["__dashboardUid__"].as_str();
             let panel = r["annotations"]["__panelId__"].as_str();
-            assert_eq!(
+            ensure_eq!(
                 dash.is_some(),
                 panel.is_some(),
                 "{title}: __dashboardUid__ and __panelId__ go together"
@@ -474,12 +500,12 @@ fn grafana_rules(uid: &str) -> anyhow::Result<BTreeMap<String, String>> {
                 let id: i64 = panel
                     .parse()
                     .with_context(|| format!("{title}: __panelId__ {panel:?} is no integer"))?;
-                assert_eq!(
+                ensure_eq!(
                     Some(dash),
                     dashboard["uid"].as_str(),
                     "{title}: dashboard uid"
                 );
-                assert!(
+                anyhow::ensure!(
                     panel_ids.contains(&id),
                     "{title}: panel {id} is not in the dashboard"
                 );
@@ -660,6 +686,83 @@ fn the_grafana_provisioning_is_well_formed_and_its_queries_parse() -> anyhow::Re
                 "{what} uses {m}, which no service registers"
             );
         }
+    }
+    Ok(())
+}
+
+#[test]
+fn the_dashboard_keeps_every_key_through_grafanas_schema_types() -> anyhow::Result<()> {
+    // tests/e2e/grafana_schema.py: the dashboard through PyPI grafana-foundation-sdk's types
+    // of Grafana 11.6 (installed by .ci/run); it also proves it catches an injected typo.
+    let out = tool(
+        "python3",
+        "python3 and `pip install grafana-foundation-sdk` (see .ci/run)",
+        &["tests/e2e/grafana_schema.py", DASHBOARD],
+    )?;
+    assert!(out.contains(": 0 problem(s)"), "{out}");
+    Ok(())
+}
+
+#[test]
+fn the_grafana_rule_check_refuses_what_stops_grafana_from_starting() -> anyhow::Result<()> {
+    let uid = datasource_uid()?;
+    let dashboard: Value = serde_json::from_str(&read(DASHBOARD)?).context("dashboard JSON")?;
+    let good = read(RULES)?;
+    check_grafana_rules(&good, &dashboard, &uid)?;
+    // Each a file Grafana's provisioning refuses, so that Grafana does not start; the first
+    // is what rules.yaml was before issue 18 (no __panelId__).
+    let without_panel: String = good
+        .lines()
+        .filter(|l| !l.contains("__panelId__"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let long_uid = format!("uid: {}", "u".repeat(41));
+    let broken = [
+        (without_panel, "__panelId__"),
+        (
+            good.replacen("condition: C", "condition: D", 1),
+            "condition",
+        ),
+        (
+            good.replacen("noDataState: OK", "noDataState: Fine", 1),
+            "noDataState",
+        ),
+        (
+            good.replacen("execErrState: Error", "execErrState: Ok!", 1),
+            "execErrState",
+        ),
+        (
+            good.replacen("uid: layerguard-defect-found", &long_uid, 1),
+            "uid longer",
+        ),
+        (
+            good.replacen("uid: layerguard-defect-found", "uid: a/b", 1),
+            "characters",
+        ),
+        (
+            good.replacen(
+                "datasourceUid: layerguard-prometheus",
+                "datasourceUid: nope",
+                1,
+            ),
+            "provisioned datasource",
+        ),
+        (
+            good.replacen("__panelId__: \"23\"", "__panelId__: \"twenty-three\"", 1),
+            "no integer",
+        ),
+        (
+            good.replacen("interval: 10s", "interval: 15s", 1),
+            "multiple of 10 s",
+        ),
+    ];
+    for (i, (file, why)) in broken.iter().enumerate() {
+        assert_ne!(file, &good, "mutation {i} ({why}) changed nothing");
+        let e = check_grafana_rules(file, &dashboard, &uid)
+            .err()
+            .with_context(|| format!("mutation {i} ({why}) passed the check"))?;
+        let msg = format!("{e:#}");
+        assert!(msg.contains(why), "mutation {i}: {msg} (wanted {why})");
     }
     Ok(())
 }
@@ -1055,6 +1158,41 @@ fn alertmanager_routes_critical_alerts_to_the_pager_and_inhibits_service_down() 
         Some("alertmanager:9093")
     );
     let am = yaml(AM)?;
+    // Every webhook Alertmanager and Grafana post to by default is a listener of the cell:
+    // a compose service listening on that port (the alert inbox), not a dead address.
+    let compose = yaml("compose.yaml")?;
+    let mut urls: Vec<String> = Vec::new();
+    for r in seq(&am["receivers"], "receivers")? {
+        for w in r["webhook_configs"].as_sequence().into_iter().flatten() {
+            urls.push(text(&w["url"], "webhook url")?.to_owned());
+        }
+    }
+    let grafana = text(
+        &compose["services"]["grafana"]["environment"]["LAYERGUARD_ALERT_WEBHOOK_URL"],
+        "Grafana's webhook",
+    )?;
+    urls.push(
+        grafana
+            .split_once(":-")
+            .map(|(_, d)| d.trim_end_matches('}'))
+            .context("LAYERGUARD_ALERT_WEBHOOK_URL has a default")?
+            .to_owned(),
+    );
+    for url in &urls {
+        let rest = url.strip_prefix("http://").context("an http:// webhook")?;
+        let (host, port) = rest
+            .split('/')
+            .next()
+            .and_then(|h| h.split_once(':'))
+            .with_context(|| format!("{url}: host:port"))?;
+        let cmd = seq(&compose["services"][host]["command"], "command")
+            .with_context(|| format!("{url}: no compose service {host}"))?;
+        let listen = flag(cmd, "--listen").with_context(|| format!("{host} listens on nothing"))?;
+        assert!(
+            listen.ends_with(&format!(":{port}")),
+            "{url}: {host} listens on {listen}"
+        );
+    }
     let inhibit = seq(&am["inhibit_rules"], "inhibit_rules")?;
     assert!(
         inhibit.iter().any(|r| {

@@ -81,6 +81,14 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         "1 while the robot is paused by an acknowledged pause.",
     )?;
     let laser_on = m.gauge("laser_on", "Last known laser-on output.")?;
+    // One series, the newest defect alert: its labels carry where it is, for the alert
+    // annotations (deploy/prometheus/rules.yml, DefectFound) and the dashboard.
+    let last_defect = m.gauge_vec(
+        "last_defect_timestamp_seconds",
+        "Unix time of the newest defect alert; its labels give class, layer, window and the \
+         centroid of its largest region in mm.",
+        &["class", "layer", "window", "x_mm", "y_mm", "z_mm"],
+    )?;
     let pause_latency = m.histogram(
         "pause_latency_seconds",
         "From the newest profile of the window that triggered a pause to its acknowledgement.",
@@ -182,6 +190,30 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                         .with_label_values(&[label, &format!("{severity:?}").to_lowercase()])
                         .inc();
                     tracing::warn!("Alert ({severity:?}): {message}");
+                    if let AlertKind::Defect {
+                        class,
+                        window,
+                        layer,
+                        regions,
+                    } = &kind
+                    {
+                        let [x, y, z] = regions
+                            .iter()
+                            .max_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2))
+                            .map(|d| d.centroid.map(|c| format!("{c:.1}")))
+                            .unwrap_or_else(|| ["".into(), "".into(), "".into()]);
+                        last_defect.reset();
+                        last_defect
+                            .with_label_values(&[
+                                class.name(),
+                                &layer.to_string(),
+                                &window.to_string(),
+                                &x,
+                                &y,
+                                &z,
+                            ])
+                            .set((now_ns() / 1_000_000_000) as i64);
+                    }
                     let alert = Alert {
                         header: alerts.header(now_ns()),
                         severity,

@@ -170,6 +170,34 @@ pub struct Segmented {
 /// column's points are isolated strays; a corner of the top has 9.
 const MIN_NEIGHBOUR_COLUMNS: usize = 5;
 
+/// The hasher of the column map: keys are pairs of column numbers, hashed by a
+/// multiply-rotate per number (FxHash's), which is several times faster than SipHash here
+/// and needs no protection against chosen keys (a window's columns are no attack surface
+/// a flood could exploit: their count is bounded by the points').
+#[derive(Default, Clone, Copy)]
+struct ColumnHasher(u64);
+
+impl std::hash::Hasher for ColumnHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    fn write_i64(&mut self, v: i64) {
+        self.write_u64(v as u64);
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+/// Occupied column (along `e1`, `e2`) to its number.
+type ColumnMap =
+    std::collections::HashMap<(i64, i64), usize, std::hash::BuildHasherDefault<ColumnHasher>>;
+
 /// A checked segmenter.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Segmenter {
@@ -270,29 +298,24 @@ impl Segmenter {
                 (v.dot(&e1) / p.column, v.dot(&e2) / p.column, v.dot(&up))
             })
             .collect();
-        let (mut lo_a, mut lo_b, mut hi_a, mut hi_b) = (
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        );
-        for &(a, b, _) in &coords {
-            (lo_a, lo_b, hi_a, hi_b) = (lo_a.min(a), lo_b.min(b), hi_a.max(a), hi_b.max(b));
-        }
-        if coords.is_empty() {
-            return (0, 0);
-        }
-        // A dense grid of columns: the window is a few cm across, so a few 10^4 cells.
-        let na = (hi_a.floor() - lo_a.floor()) as usize + 1;
-        let nb = (hi_b.floor() - lo_b.floor()) as usize + 1;
+        // The occupied columns only, numbered in a map: the grid costs memory in the
+        // points, not in the window's extent (two clusters a kilometre apart, or one point
+        // at 1e30, are a few more columns, not a grid of 10^13 cells).
+        let key = |c: f64| c.floor() as i64; // saturates: ±inf and 1e30 are edge columns
+        let mut columns = ColumnMap::default();
+        let mut keys: Vec<(i64, i64)> = Vec::new();
         let cell: Vec<usize> = coords
             .iter()
             .map(|&(a, b, _)| {
-                (a.floor() - lo_a.floor()) as usize * nb + (b.floor() - lo_b.floor()) as usize
+                let k = (key(a), key(b));
+                *columns.entry(k).or_insert_with(|| {
+                    keys.push(k);
+                    keys.len() - 1
+                })
             })
             .collect();
         let column_tops = |alive: &dyn Fn(usize) -> bool| {
-            let mut top = vec![f64::NEG_INFINITY; na * nb];
+            let mut top = vec![f64::NEG_INFINITY; keys.len()];
             for (j, &(_, _, h)) in coords.iter().enumerate() {
                 if alive(j) {
                     top[cell[j]] = top[cell[j]].max(h);
@@ -301,30 +324,29 @@ impl Segmenter {
             top
         };
         let top = column_tops(&|_| true);
-        let mut local = vec![f64::NEG_INFINITY; na * nb];
+        let mut local = vec![f64::NEG_INFINITY; keys.len()];
         let mut around = Vec::with_capacity(25);
-        for ca in 0..na {
-            for cb in 0..nb {
-                if top[ca * nb + cb] == f64::NEG_INFINITY {
-                    continue;
-                }
-                around.clear();
-                for a in ca.saturating_sub(2)..(ca + 3).min(na) {
-                    for b in cb.saturating_sub(2)..(cb + 3).min(nb) {
-                        let t = top[a * nb + b];
-                        if t > f64::NEG_INFINITY {
-                            around.push(t);
-                        }
+        for (c, &(ka, kb)) in keys.iter().enumerate() {
+            around.clear();
+            for da in -2..=2i64 {
+                for db in -2..=2i64 {
+                    let near = (ka.saturating_add(da), kb.saturating_add(db));
+                    // Saturated keys repeat at the ends of i64: count each column once.
+                    if (da != 0 || db != 0) && near == (ka, kb) {
+                        continue;
+                    }
+                    if let Some(&n) = columns.get(&near) {
+                        around.push(top[n]);
                     }
                 }
-                // A column with almost no occupied neighbour is no surface: all stray.
-                if around.len() < MIN_NEIGHBOUR_COLUMNS {
-                    continue;
-                }
-                let mid = around.len() / 2;
-                around.select_nth_unstable_by(mid, f64::total_cmp);
-                local[ca * nb + cb] = around[mid];
             }
+            // A column with almost no occupied neighbour is no surface: all stray.
+            if around.len() < MIN_NEIGHBOUR_COLUMNS {
+                continue;
+            }
+            let mid = around.len() / 2;
+            around.select_nth_unstable_by(mid, f64::total_cmp);
+            local[c] = around[mid];
         }
         let stray: Vec<bool> = coords
             .iter()
@@ -478,6 +500,32 @@ mod tests {
             .expect("segment");
         assert!(seg.substrate.is_none());
         assert_eq!(seg.cloud.len(), top_cloud.len());
+    }
+
+    #[test]
+    fn points_a_kilometre_away_or_at_1e30_are_strays_not_a_huge_grid() {
+        // Before the column map, the dense grid over this window's extent asked for
+        // 10^13 cells (1 km) or overflowed (1e30): an abort, not an answer.
+        let (cloud, truth) = window(4, |_, _| 4.0);
+        let mut pts = cloud.points.clone();
+        let mut far_truth = truth.clone();
+        for p in [
+            Point3::new(1.0e6, 3.0, 4.0),
+            Point3::new(1.0e6 + 0.1, 3.0, 4.0),
+            Point3::new(-2.0, 1.0e6, 4.5),
+            Point3::new(1.0e30, -1.0e30, 4.0),
+            Point3::new(f32::MAX, f32::MAX, 4.0),
+        ] {
+            pts.push(p);
+            far_truth.push(Truth::Stray);
+        }
+        let far = PointCloud::new(pts);
+        let seg = Segmenter::params()
+            .check()
+            .expect("valid")
+            .segment(&far)
+            .expect("segment");
+        check(&far, &far_truth, &seg);
     }
 
     #[test]

@@ -12,10 +12,12 @@
 //! - [`net`]: opening Zenoh sessions (config file, `--connect`/`--listen`, no multicast
 //!   scouting unless configured), counted inboxes and publishers.
 //! - [`metrics`]: the Prometheus registry per service and its HTTP endpoint.
+//! - [`http`]: the one small HTTP/1.x server of every endpoint (metrics, the alert inbox).
 //! - [`shutdown`]: the stop signal passed to every task.
 //! - [`service`]: [`service_main`] and the [`Service`] handle.
 
 pub mod config;
+pub mod http;
 pub mod metrics;
 pub mod net;
 pub mod service;

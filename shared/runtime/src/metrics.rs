@@ -5,18 +5,16 @@
 //! metrics: CPU, memory, open files) and `GET /health` (200 when healthy, 503 with the reason
 //! otherwise: what container health checks ask).
 
-use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
 use prometheus::{
     Encoder, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGauge, Opts, Registry,
     TextEncoder,
 };
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::TcpListener;
 
 use crate::Shutdown;
+use crate::http::{self, Request, Response};
 
 /// Latency histogram buckets, seconds: 1 ms to 10 s.
 pub const LATENCY_BUCKETS: &[f64] = &[
@@ -191,11 +189,7 @@ impl Health {
 }
 
 /// Binds the endpoint (port 0 picks a free port; the bound address is returned).
-pub async fn bind(addr: SocketAddr) -> std::io::Result<(TcpListener, SocketAddr)> {
-    let l = TcpListener::bind(addr).await?;
-    let a = l.local_addr()?;
-    Ok((l, a))
-}
+pub use crate::http::bind;
 
 /// Serves `/metrics` and `/health` on `listener` until `shutdown`.
 pub async fn serve(
@@ -204,98 +198,35 @@ pub async fn serve(
     health: Health,
     shutdown: Shutdown,
 ) {
-    loop {
-        let accepted = tokio::select! {
-            _ = shutdown.wait() => return,
-            a = listener.accept() => a,
-        };
-        match accepted {
-            Ok((stream, _)) => {
-                let (m, h) = (metrics.clone(), health.clone());
-                tokio::spawn(async move {
-                    if let Err(e) = answer(stream, &m, &h).await {
-                        tracing::debug!("A metrics request failed: {e}.");
-                    }
-                });
-            }
-            Err(e) => {
-                tracing::warn!("The metrics endpoint could not accept a connection: {e}.");
-                tokio::time::sleep(Duration::from_millis(100)).await;
-            }
-        }
-    }
+    http::serve(listener, shutdown, 0, move |req| {
+        answer(&req, &metrics, &health)
+    })
+    .await;
 }
 
-/// One HTTP/1.x exchange; the connection is closed after the answer.
-async fn answer(mut stream: TcpStream, metrics: &Metrics, health: &Health) -> std::io::Result<()> {
-    let mut buf = Vec::with_capacity(1024);
-    let mut chunk = [0u8; 1024];
-    // Read the request head, bounded in size and time: a slow or huge request is dropped.
-    let head_end = tokio::time::timeout(Duration::from_secs(5), async {
-        loop {
-            let n = stream.read(&mut chunk).await?;
-            if n == 0 {
-                return Ok::<_, std::io::Error>(None);
-            }
-            buf.extend_from_slice(&chunk[..n]);
-            if let Some(i) = buf.windows(4).position(|w| w == b"\r\n\r\n") {
-                return Ok(Some(i));
-            }
-            if buf.len() > 16 * 1024 {
-                return Ok(None);
-            }
-        }
-    })
-    .await
-    .map_err(|_| std::io::Error::new(std::io::ErrorKind::TimedOut, "request head timed out"))??;
-    let Some(end) = head_end else { return Ok(()) };
-    let head = String::from_utf8_lossy(&buf[..end]);
-    let mut words = head.lines().next().unwrap_or_default().split_whitespace();
-    let (method, target) = (
-        words.next().unwrap_or_default(),
-        words.next().unwrap_or_default(),
-    );
-    let path = target.split('?').next().unwrap_or_default();
-    let (status, ctype, body) = match (method, path) {
-        ("GET" | "HEAD", "/metrics") => (
-            "200 OK",
-            "text/plain; version=0.0.4; charset=utf-8",
-            metrics.render(),
-        ),
-        ("GET" | "HEAD", "/health") => match health.problem() {
-            None => ("200 OK", "text/plain; charset=utf-8", b"ok\n".to_vec()),
-            Some(why) => (
-                "503 Service Unavailable",
-                "text/plain; charset=utf-8",
-                format!("{why}\n").into_bytes(),
-            ),
+fn answer(req: &Request, metrics: &Metrics, health: &Health) -> Response {
+    match (req.method.as_str(), req.path.as_str()) {
+        ("GET" | "HEAD", "/metrics") => Response {
+            status: "200 OK",
+            content_type: "text/plain; version=0.0.4; charset=utf-8",
+            body: metrics.render(),
         },
-        ("GET" | "HEAD", _) => (
-            "404 Not Found",
-            "text/plain; charset=utf-8",
-            b"try /metrics or /health\n".to_vec(),
-        ),
-        _ => (
-            "405 Method Not Allowed",
-            "text/plain; charset=utf-8",
-            Vec::new(),
-        ),
-    };
-    let mut out = format!(
-        "HTTP/1.1 {status}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
-        body.len()
-    )
-    .into_bytes();
-    if method != "HEAD" {
-        out.extend_from_slice(&body);
+        ("GET" | "HEAD", "/health") => match health.problem() {
+            None => Response::text("200 OK", "ok\n"),
+            Some(why) => Response::text("503 Service Unavailable", format!("{why}\n")),
+        },
+        ("GET" | "HEAD", _) => Response::text("404 Not Found", "try /metrics or /health\n"),
+        _ => Response::text("405 Method Not Allowed", ""),
     }
-    stream.write_all(&out).await?;
-    stream.shutdown().await
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::net::SocketAddr;
+    use std::time::Duration;
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    use tokio::net::TcpStream;
 
     async fn get(addr: SocketAddr, path: &str) -> String {
         let mut s = TcpStream::connect(addr).await.expect("connect");

@@ -20,7 +20,8 @@ groups:
               refId: A
               instant: true
               range: false
-              expr: 'sum by (cell) (increase(layerguard_alerting_alerts_total{kind="defect"}[5m])) or sum by (cell) (layerguard_alerting_alerts_total{kind="defect"} unless layerguard_alerting_alerts_total{kind="defect"} offset 5m)'
+              # Seconds since the newest defect alert: fires for 2 minutes after each.
+              expr: 'time() - max by (cell) (layerguard_alerting_last_defect_timestamp_seconds)'
           - refId: C
             datasourceUid: __expr__
             model:
@@ -28,7 +29,7 @@ groups:
               type: threshold
               expression: A
               conditions:
-                - evaluator: {type: gt, params: [0]}
+                - evaluator: {type: lt, params: [120]}
         noDataState: OK
         execErrState: Error
         for: 0s
@@ -36,9 +37,9 @@ groups:
           severity: critical
         annotations:
           summary: "Surface defect found in cell {{ $labels.cell }}"
-          description: "alerting raised a defect alert in the last 5 minutes; class, layer, window and location are on the dashboard."
+          description: "alerting raised a defect alert in the last 2 minutes; class, layer, window and location are on the dashboard and in Alertmanager's notification."
           __dashboardUid__: layerguard-cell
-          __panelId__: "20"
+          __panelId__: "23"
       - uid: layerguard-pause-not-acknowledged
         title: Pause not acknowledged
         condition: C
