@@ -387,6 +387,12 @@ pub fn mean_distances_threads(
     {
         return vec![f32::NAN; n];
     }
+    if let Some(d) = Duplicates::beyond(points, kk) {
+        // The same values from the cloud with each pile of identical points cut to kk
+        // copies: the search over a pile costs its size per query.
+        let inner = mean_distances_threads(&d.kept, None, k, threads);
+        return d.of.iter().map(|&j| inner[j as usize]).collect();
+    }
     let profiles = profiles.filter(|p| p.points() == n);
     let (roles, density) = choose_roles(points, kk);
     let (typical, stray) = match profiles.and_then(|p| typical_kth(points, p, kk).map(|t| (p, t))) {
@@ -429,6 +435,54 @@ pub fn mean_distances_threads(
         }
     }
     mean
+}
+
+/// A cloud with piles of more than `kk` identical points (a robot standing still under a
+/// sensor whose coordinates are quantised; a file of one point repeated), cut to `kk`
+/// copies per pile. No point's `k` nearest distances change: a point of a pile still has
+/// `k` others at 0, and any other point can take at most `k` of a pile's copies, all at one
+/// distance. Without the cut, every query in a pile scans the whole pile (all within any
+/// threshold): quadratic.
+struct Duplicates {
+    /// The points kept, in input order.
+    kept: Vec<Point3<f32>>,
+    /// For each input point, the kept point with its coordinates.
+    of: Vec<u32>,
+}
+
+impl Duplicates {
+    /// `None` (after one hashing pass) when no pile exceeds `kk` copies.
+    fn beyond(points: &[Point3<f32>], kk: usize) -> Option<Self> {
+        // Bits, so that equal means identical (0.0 and -0.0 are two piles; either is cut
+        // to kk, which is all the argument above needs).
+        let key = |p: &Point3<f32>| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()];
+        let mut piles: rustc_hash::FxHashMap<[u32; 3], u32> = rustc_hash::FxHashMap::default();
+        piles.reserve(points.len());
+        let mut over = false;
+        for p in points {
+            let c = piles.entry(key(p)).or_insert(0);
+            *c += 1;
+            over |= *c as usize > kk;
+        }
+        if !over {
+            return None;
+        }
+        // Pile -> (copies kept so far, the first copy's index in `kept`).
+        let mut seen: rustc_hash::FxHashMap<[u32; 3], (u32, u32)> =
+            rustc_hash::FxHashMap::default();
+        let (mut kept, mut of) = (Vec::new(), Vec::with_capacity(points.len()));
+        for p in points {
+            let e = seen.entry(key(p)).or_insert((0, kept.len() as u32));
+            if (e.0 as usize) < kk {
+                of.push(kept.len() as u32);
+                kept.push(*p);
+                e.0 += 1;
+            } else {
+                of.push(e.1);
+            }
+        }
+        Some(Self { kept, of })
+    }
 }
 
 /// Points the engine indexes at most (u32 indices, with room for the padding).
@@ -1076,10 +1130,25 @@ fn fit_columns(
             hi[a] = if v > hi[a] { v } else { hi[a] };
         }
     }
-    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]);
-    // Not smaller than the rounding of the coordinates.
+    let samples: [Vec<f64>; 2] = std::array::from_fn(|a| {
+        let mut s: Vec<f64> = sample(n, 4096).map(|i| coord(i, a)).collect();
+        s.sort_unstable_by(f64::total_cmp);
+        s
+    });
+    // Not smaller than the rounding of the coordinates of the bulk of the points (of
+    // all of them, one point at 1e9 would make the columns a metre wide: the whole window
+    // in one column, every query a scan of it).
+    let cut = (samples[0].len() as f64 * TAILS[0]) as usize;
+    let (bulk_lo, bulk_hi) = (
+        [samples[0][cut], samples[1][cut]],
+        [
+            samples[0][samples[0].len() - 1 - cut],
+            samples[1][samples[1].len() - 1 - cut],
+        ],
+    );
+    let span = (bulk_hi[0] - bulk_lo[0]).max(bulk_hi[1] - bulk_lo[1]);
     let r0 = r0
-        .max(1e-6 * (span + lo[0].abs().max(lo[1].abs())))
+        .max(1e-6 * (span + bulk_lo[0].abs().max(bulk_lo[1].abs())))
         .max(1e-30);
     let budget = (BUDGET * n).clamp(1024, 1 << 30) as f64;
     let cells = |lo: &[f64; 2], hi: &[f64; 2], r: f64| {
@@ -1095,11 +1164,6 @@ fn fit_columns(
     if cells(&lo, &hi, r0 * MAX_GROWTH) <= budget {
         return Some(fit(lo, hi));
     }
-    let samples: [Vec<f64>; 2] = std::array::from_fn(|a| {
-        let mut s: Vec<f64> = sample(n, 4096).map(|i| coord(i, a)).collect();
-        s.sort_unstable_by(f64::total_cmp);
-        s
-    });
     for tail in TAILS {
         let (mut l, mut h) = (lo, hi);
         for a in 0..2 {
@@ -1533,7 +1597,8 @@ const DENSITY_CELL: f64 = 12.0;
 #[inline]
 fn floor_i64(x: f64) -> i64 {
     let t = x as i64;
-    t - i64::from(x < t as f64)
+    // Saturating: below i64::MIN (a coordinate of -1e30 over a small cell) stays there.
+    t.saturating_sub(i64::from(x < t as f64))
 }
 
 /// Share of the sampled points at each end of an axis the first density guess leaves out.
@@ -1719,6 +1784,55 @@ mod tests {
         assert_eq!(mean_distances_profiles(&pts, &prof, 8), oracle);
         let one = Profiles::new(vec![0], len).expect("valid");
         assert_eq!(mean_distances_profiles(&pts, &one, 8), oracle);
+    }
+
+    #[test]
+    fn piles_of_identical_points_give_the_oracles_values_in_linear_time() {
+        // A scan with piles of 3 to 400 copies of some of its points (fewer, as many and
+        // more than k + 1), and a cloud of one point repeated.
+        let (mut pts, _) = scan(6, 30, 20);
+        let base = pts.len();
+        for (i, copies) in [(0, 3), (17, 9), (40, 10), (41, 11), (300, 400)] {
+            let p = pts[i];
+            pts.extend(std::iter::repeat_n(p, copies));
+        }
+        pts.swap(5, base + 50);
+        for k in [1, 8, 9, 10, 30] {
+            let oracle = brute(&pts, k);
+            assert_eq!(mean_distances(&pts, k), oracle, "k {k}");
+            let threads = NonZeroUsize::new(3).expect("3 > 0");
+            assert_eq!(
+                mean_distances_threads(&pts, None, k, threads),
+                oracle,
+                "k {k}"
+            );
+        }
+        let d = Duplicates::beyond(&pts, 11).expect("piles over 11");
+        // Point 300 and its 400 copies, point 41 and its 11: cut to 11 each.
+        assert_eq!(d.kept.len(), pts.len() - (401 - 11) - (12 - 11));
+        assert!(Duplicates::beyond(&pts[..base], 11).is_none());
+        // 200 000 copies of one point: before the cut, 200 000 queries over the whole
+        // pile (minutes); now one pass and kk queries.
+        let one = vec![Point3::new(1.0f32, 2.0, 3.0); 200_000];
+        assert!(mean_distances(&one, 10).iter().all(|&m| m == 0.0));
+    }
+
+    #[test]
+    fn one_point_a_kilometre_away_leaves_the_columns_fine() {
+        // A 5000-point scan and one point 1e6 mm off: the columns' size floor once came
+        // from the whole extent (then about 1 mm, the whole scan in a few columns, each
+        // query a scan of them: a 90 000-point plate took 20 s instead of 0.05 s).
+        let (mut pts, _) = scan(7, 100, 50);
+        pts.push(Point3::new(1.0e6, 5.0e5, 2.0));
+        let oracle = brute(&pts, 10);
+        assert_eq!(mean_distances(&pts, 10), oracle);
+        let (lo, hi, r) = fit_columns(pts.len(), |i, a| f64::from(pts[i][a]), 0.03)
+            .expect("a grid suits the scan");
+        assert!(r < 0.05, "columns {r} mm for a 0.03 mm neighbour distance");
+        assert!(
+            hi[0] - lo[0] < 100.0,
+            "the range is the scan's: {lo:?} {hi:?}"
+        );
     }
 
     /// Windows of `rows` profiles of `width` points over a stepped surface, with noise,

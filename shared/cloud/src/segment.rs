@@ -170,33 +170,9 @@ pub struct Segmented {
 /// column's points are isolated strays; a corner of the top has 9.
 const MIN_NEIGHBOUR_COLUMNS: usize = 5;
 
-/// The hasher of the column map: keys are pairs of column numbers, hashed by a
-/// multiply-rotate per number (FxHash's), which is several times faster than SipHash here
-/// and needs no protection against chosen keys (a window's columns are no attack surface
-/// a flood could exploit: their count is bounded by the points').
-#[derive(Default, Clone, Copy)]
-struct ColumnHasher(u64);
-
-impl std::hash::Hasher for ColumnHasher {
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.write_u64(u64::from(b));
-        }
-    }
-    fn write_u64(&mut self, v: u64) {
-        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
-    }
-    fn write_i64(&mut self, v: i64) {
-        self.write_u64(v as u64);
-    }
-    fn finish(&self) -> u64 {
-        self.0
-    }
-}
-
-/// Occupied column (along `e1`, `e2`) to its number.
-type ColumnMap =
-    std::collections::HashMap<(i64, i64), usize, std::hash::BuildHasherDefault<ColumnHasher>>;
+/// Occupied column (along `e1`, `e2`) to its number. FxHash: integer keys, no hostile
+/// input to fear (their count is bounded by the points').
+type ColumnMap = rustc_hash::FxHashMap<(i64, i64), usize>;
 
 /// A checked segmenter.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -7,6 +7,12 @@
 //!   from running sums in `f64` of the `f32` values, as PCL does;
 //! - a point is kept when `d̄ ≤ μ + std_mul·σ`.
 //!
+//! One departure, where PCL's statistic breaks down: a point so far from the others that
+//! its `d̄` (or `d̄²`, summed in `f32` as PCL does) is not finite (a coordinate near 1e20
+//! or beyond) would make `σ` NaN or infinite, and PCL then keeps every point, the far one
+//! too (a NaN threshold fails no comparison). Here such points are left out of `μ` and
+//! `σ` and removed: the outliers they are.
+//!
 //! Open3D's `remove_statistical_outlier(nb_neighbors, std_ratio)` counts the point itself
 //! among its neighbours: `nb_neighbors = k + 1` selects the same points (every `d̄` is
 //! scaled by the same `k / (k + 1)`), except ties at the threshold.
@@ -192,18 +198,22 @@ impl Sor {
     }
 
     fn decide(&self, cloud: &PointCloud, mean_distances: Vec<f32>) -> SorOutcome {
-        let (mut sum, mut sq) = (0.0f64, 0.0f64);
+        let (mut sum, mut sq, mut finite) = (0.0f64, 0.0f64, 0usize);
         for &d in &mean_distances {
-            sum += f64::from(d);
-            sq += f64::from(d * d);
+            // Not finite: removed below, whatever the threshold (see the module text).
+            if (d * d).is_finite() {
+                sum += f64::from(d);
+                sq += f64::from(d * d);
+                finite += 1;
+            }
         }
-        let n = mean_distances.len() as f64;
+        let n = finite as f64;
         let var = (sq - sum * sum / n) / (n - 1.0);
         // Rounding can make a zero variance slightly negative.
         let threshold = sum / n + self.params.std_mul * var.max(0.0).sqrt();
         let keep: Vec<bool> = mean_distances
             .iter()
-            .map(|&d| f64::from(d) <= threshold)
+            .map(|&d| (d * d).is_finite() && f64::from(d) <= threshold)
             .collect();
         // Sized up front: a filtered collect would grow (and copy) the cloud as it goes.
         let mut points = Vec::with_capacity(keep.iter().filter(|&&k| k).count());
@@ -300,6 +310,29 @@ mod tests {
                 removed.iter().all(|&i| cloud.points[i].z > 0.1),
                 "seed {seed}: {removed:?}"
             );
+        }
+    }
+
+    #[test]
+    fn a_point_too_far_for_the_statistic_is_removed_and_the_rest_judged_without_it() {
+        let (cloud, _) = noisy_plane(4);
+        let sor = Sor::params().k(8).check().expect("valid");
+        let alone = sor.filter(&cloud).expect("filter");
+        for far in [1.0e20f32, 1.0e30, f32::MAX] {
+            let mut pts = cloud.points.clone();
+            pts.insert(100, Point3::new(far, -far, 0.0));
+            let with = sor.filter(&PointCloud::new(pts)).expect("filter");
+            // PCL's statistic would be NaN or infinite here and keep every point.
+            assert!(!with.keep[100], "the point at {far} is kept");
+            assert!(
+                with.threshold.is_finite(),
+                "{far}: threshold {}",
+                with.threshold
+            );
+            // Everything else is decided as if it were not there.
+            let mut rest = with.keep.clone();
+            rest.remove(100);
+            assert_eq!(rest, alone.keep, "{far}");
         }
     }
 
