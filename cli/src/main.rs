@@ -60,7 +60,7 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", layerguard_runtime::service::error_chain(&e));
             ExitCode::from(2)
         }
     }

@@ -387,6 +387,32 @@ pub fn mean_distances_threads(
     {
         return vec![f32::NAN; n];
     }
+    if points.iter().any(|p| !within_reach(p)) {
+        // Points beyond REACH_MM: +inf, and no neighbour of anything; the rest searched
+        // among themselves.
+        let near: Vec<usize> = (0..n).filter(|&i| within_reach(&points[i])).collect();
+        let mut mean = vec![f32::INFINITY; n];
+        if near.len() > k {
+            let kept: Vec<Point3<f32>> = near.iter().map(|&i| points[i]).collect();
+            let inner = mean_distances_threads(&kept, None, k, threads);
+            for (&i, m) in near.iter().zip(inner) {
+                mean[i] = m;
+            }
+        }
+        return mean;
+    }
+    if points
+        .iter()
+        .any(|p| [p.x, p.y, p.z].iter().any(|c| is_tiny(*c)))
+    {
+        // Coordinates within TINY_MM of 0 are 0 for the search (see TINY_MM).
+        let snap = |c: f32| if is_tiny(c) { 0.0 } else { c };
+        let snapped: Vec<Point3<f32>> = points
+            .iter()
+            .map(|p| Point3::new(snap(p.x), snap(p.y), snap(p.z)))
+            .collect();
+        return mean_distances_threads(&snapped, profiles, k, threads);
+    }
     if let Some(d) = Duplicates::beyond(points, kk) {
         // The same values from the cloud with each pile of identical points cut to kk
         // copies: the search over a pile costs its size per query.
@@ -435,6 +461,30 @@ pub fn mean_distances_threads(
         }
     }
     mean
+}
+
+/// Coordinates beyond this (mm: a million km) are no measurement: such a point's mean
+/// distance is +inf, and it is no neighbour of any other point (the statistical filter
+/// removes it). Within it, no squared distance overflows `f32`; beyond, distances are
+/// infinite, no search can tell nearer from farther, and every query would scan the cloud
+/// (a file of random bytes read as floats: hours).
+pub const REACH_MM: f32 = 1.0e15;
+
+fn within_reach(p: &Point3<f32>) -> bool {
+    p.x.abs() <= REACH_MM && p.y.abs() <= REACH_MM && p.z.abs() <= REACH_MM
+}
+
+/// Coordinates closer to 0 than this (mm) are 0 to the neighbour search. Between such
+/// points every squared difference underflows `f32` to exactly 0, so the points near the
+/// origin are all at distance 0 of each other without being identical: a pile the
+/// duplicate cut cannot see, each query scanning it (random bytes read as floats put a
+/// few per cent of the points there). Measured coordinates never come this close to 0
+/// unless they are 0; distances from points farther out change only if those lie within
+/// about 1e-21 mm of 0 too.
+const TINY_MM: f32 = 1.0e-23;
+
+fn is_tiny(c: f32) -> bool {
+    c != 0.0 && c.abs() < TINY_MM
 }
 
 /// A cloud with piles of more than `kk` identical points (a robot standing still under a
@@ -1832,6 +1882,37 @@ mod tests {
         assert!(
             hi[0] - lo[0] < 100.0,
             "the range is the scan's: {lo:?} {hi:?}"
+        );
+    }
+
+    #[test]
+    fn points_beyond_reach_are_infinitely_far_and_near_zero_ones_are_zero() {
+        let (mut pts, _) = scan(8, 40, 30);
+        let base = pts.len();
+        // Beyond REACH_MM: +inf, and no neighbour of the rest.
+        pts.push(Point3::new(3.0e20, 1.0, 1.0));
+        pts.push(Point3::new(0.5, -f32::MAX, 0.0));
+        // 300 points within 1e-24 mm of the origin: every distance between them underflows
+        // to 0, as in the oracle.
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for _ in 0..300 {
+            pts.push(Point3::new(
+                rng.gen_range(-1.0e-24..1.0e-24),
+                rng.gen_range(-1.0e-24..1.0e-24),
+                rng.gen_range(-1.0e-24..1.0e-24),
+            ));
+        }
+        let m = mean_distances(&pts, 10);
+        assert_eq!(m[base], f32::INFINITY);
+        assert_eq!(m[base + 1], f32::INFINITY);
+        let mut rest = pts.clone();
+        rest.drain(base..base + 2);
+        let mut m_rest = m.clone();
+        m_rest.drain(base..base + 2);
+        assert_eq!(m_rest, brute(&rest, 10));
+        assert!(
+            m_rest[base..].iter().all(|&d| d == 0.0),
+            "a pile at distance 0"
         );
     }
 

@@ -51,7 +51,7 @@ pub enum SegmentError {
     #[error("segmentation min_plane_fraction must be inside (0, 1], got {0}")]
     BadFraction(f64),
     /// RANSAC failed (too few points, bad parameters).
-    #[error("segmentation: {0}")]
+    #[error(transparent)]
     Ransac(#[from] RansacError),
     /// Nothing is left above the substrate.
     #[error("no point lies more than {0} mm above the substrate: no part top in this window")]

@@ -72,8 +72,8 @@ where
     };
     config.runtime_mut().apply(&args);
     if let Err(e) = config.check() {
-        eprintln!("error: {e:#}");
-        tracing::error!("Refusing to start: {e:#}");
+        eprintln!("error: {}", error_chain(&e));
+        tracing::error!("Refusing to start: {}", error_chain(&e));
         return ExitCode::from(2);
     }
     let cell = match Cell::new(&config.runtime_mut().cell) {
@@ -140,9 +140,56 @@ where
             ExitCode::SUCCESS
         }
         Err(e) => {
-            tracing::error!("{name} failed: {e:#}");
-            eprintln!("error: {e:#}");
+            tracing::error!("{name} failed: {}", error_chain(&e));
+            eprintln!("error: {}", error_chain(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// `e` and its causes in one line, `a: b: c`, each cause left out when the text so far
+/// already ends with it (an error whose message quotes its source, as `#[error("x: {0}")]`
+/// with `#[from]` does, would otherwise print its source twice).
+pub fn error_chain(e: &anyhow::Error) -> String {
+    let mut line = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !line.ends_with(&c) {
+            line.push_str(": ");
+            line.push_str(&c);
+        }
+    }
+    line
+}
+
+#[cfg(test)]
+mod error_chain_tests {
+    use super::error_chain;
+
+    #[derive(Debug, thiserror::Error)]
+    enum Inner {
+        #[error("RANSAC found no plane")]
+        NoPlane,
+    }
+
+    #[derive(Debug, thiserror::Error)]
+    enum Outer {
+        #[error("segmentation: {0}")]
+        Segment(#[from] Inner),
+    }
+
+    #[test]
+    fn a_cause_quoted_by_its_error_is_printed_once() {
+        let e = anyhow::Error::new(Outer::from(Inner::NoPlane)).context("cleaning a.pcd");
+        assert_eq!(
+            format!("{e:#}"),
+            "cleaning a.pcd: segmentation: RANSAC found no plane: RANSAC found no plane"
+        );
+        assert_eq!(
+            error_chain(&e),
+            "cleaning a.pcd: segmentation: RANSAC found no plane"
+        );
+        let io = anyhow::Error::new(std::io::Error::other("disk full")).context("writing b");
+        assert_eq!(error_chain(&io), "writing b: disk full");
     }
 }
