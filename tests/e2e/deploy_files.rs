@@ -1,6 +1,6 @@
 //! The deployment files, checked without starting the stack: Prometheus's configuration and
 //! rule unit tests by `promtool`, the Grafana provisioning by its structure (Grafana itself
-//! is not packaged for Debian: see docs/deployment.md) with every PromQL expression parsed by
+//! is not packaged for Debian: see the README, Deployment) with every PromQL expression parsed by
 //! `promtool`, every metric the rules and panels use against the metrics the services
 //! register, the Zenoh configs loaded by zenoh itself, the systemd units by
 //! `systemd-analyze verify`, and the compose files against each other and `deploy/`.
@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{Context, bail};
-use layerguard_tests::{bin_dir, workspace_root};
+use layerguard_tests::{bin_dir, free_port, workspace_root};
 use serde_json::Value;
 
 type Yaml = serde_yaml::Value;
@@ -845,6 +845,94 @@ fn the_zenoh_configs_load_and_agree_on_explicit_endpoints_and_the_lease() -> any
             "{file}: waits for the router"
         );
     }
+    Ok(())
+}
+
+/// Receives on `sub` for at most `wait`: the payload's length, or `None`.
+async fn received(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    wait: std::time::Duration,
+) -> Option<usize> {
+    tokio::time::timeout(wait, sub.recv_async())
+        .await
+        .ok()
+        .and_then(Result::ok)
+        .map(|s| s.payload().len())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_zenoh_configs_drop_a_message_over_their_bound_and_the_bus_goes_on()
+-> anyhow::Result<()> {
+    use std::time::Duration;
+    use zenoh::qos::CongestionControl;
+    let open = |file: &str, key: &'static str, endpoint: String| {
+        let file = path(file);
+        async move {
+            let mut c = zenoh::Config::from_file(&file).map_err(|e| anyhow::anyhow!("{e}"))?;
+            c.insert_json5(key, &format!("[\"{endpoint}\"]"))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let bound = c
+                .get_json("transport/link/rx/max_message_size")
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            assert_eq!(
+                bound.trim(),
+                layerguard_runtime::net::MAX_MESSAGE_BYTES.to_string(),
+                "{}: the runtime's bound",
+                file.display()
+            );
+            zenoh::open(c).await.map_err(|e| anyhow::anyhow!("{e}"))
+        }
+    };
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let _router = open("deploy/zenoh/router.json5", "listen/endpoints", ep.clone()).await?;
+    let edge = open("deploy/zenoh/edge.json5", "connect/endpoints", ep.clone()).await?;
+    let server = open("deploy/zenoh/server.json5", "connect/endpoints", ep).await?;
+    let key = "layerguard/test/bound";
+    let sub = server
+        .declare_subscriber(key)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let put = |n: usize| {
+        let edge = &edge;
+        async move {
+            edge.put(key, vec![7u8; n])
+                .congestion_control(CongestionControl::Block)
+                .await
+                .map_err(|e| anyhow::anyhow!("{e}"))
+        }
+    };
+    // The subscription reaches the edge through the router: retry the first message.
+    let mut first = None;
+    for _ in 0..20 {
+        put(1 << 20).await?;
+        first = received(&sub, Duration::from_millis(500)).await;
+        if first.is_some() {
+            break;
+        }
+    }
+    assert_eq!(first, Some(1 << 20), "1 MiB crosses the router");
+    put(20 << 20).await?;
+    assert_eq!(
+        received(&sub, Duration::from_secs(10)).await,
+        Some(20 << 20),
+        "20 MiB, under the bound, crosses"
+    );
+    put(40 << 20).await?;
+    assert_eq!(
+        received(&sub, Duration::from_secs(3)).await,
+        None,
+        "40 MiB, over the 32 MiB bound, is dropped"
+    );
+    // And the bus carries on (a link zenoh closed over it comes back by itself).
+    let mut after = None;
+    for _ in 0..20 {
+        put(1 << 10).await?;
+        after = received(&sub, Duration::from_millis(500)).await;
+        if after.is_some() {
+            break;
+        }
+    }
+    assert_eq!(after, Some(1 << 10), "the next message crosses");
     Ok(())
 }
 

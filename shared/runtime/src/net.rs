@@ -22,7 +22,13 @@ use zenoh::{Config, Session};
 
 use crate::{Metrics, ZenohConfig};
 
-/// Opens a Zenoh session as `cfg` says.
+/// The largest message a session takes, reassembled (`transport.link.rx.max_message_size`,
+/// as deploy/zenoh/*.json5 set it; they say why): larger ones are dropped by zenoh.
+pub const MAX_MESSAGE_BYTES: usize = 32 << 20;
+const ZENOH_DEFAULT_MAX_MESSAGE: usize = 1 << 30;
+
+/// Opens a Zenoh session as `cfg` says, with messages bounded to [`MAX_MESSAGE_BYTES`]
+/// unless its config file sets a bound of its own.
 pub async fn open_session(cfg: &ZenohConfig) -> anyhow::Result<Session> {
     let mut config = match &cfg.config {
         Some(file) => Config::from_file(file)
@@ -48,6 +54,14 @@ pub async fn open_session(cfg: &ZenohConfig) -> anyhow::Result<Session> {
         "scouting/multicast/enabled",
         cfg.multicast_scouting.to_string(),
     )?;
+    // zenoh's own default bound on one message is 1 GiB; a file that sets another keeps it.
+    let rx = "transport/link/rx/max_message_size";
+    if config
+        .get_json(rx)
+        .is_ok_and(|v| v.trim() == ZENOH_DEFAULT_MAX_MESSAGE.to_string())
+    {
+        set(&mut config, rx, MAX_MESSAGE_BYTES.to_string())?;
+    }
     zenoh::open(config)
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))
