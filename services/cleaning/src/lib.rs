@@ -138,6 +138,9 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
     let mut tick = tokio::time::interval(Duration::from_millis(20));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
 
+    // Whether the worker thread is gone: then no window is cleaned any more, and the
+    // service exits rather than look healthy (its supervisor restarts it).
+    let worker_gone = std::cell::Cell::new(false);
     let hand_over = |closed: Vec<Window>| {
         for w in closed {
             windows_in.inc();
@@ -157,9 +160,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                         w.points.len()
                     );
                 }
-                Err(TrySendError::Disconnected(_)) => {
-                    tracing::error!("The cleaning worker has stopped.")
-                }
+                Err(TrySendError::Disconnected(_)) => worker_gone.set(true),
             }
         }
     };
@@ -194,6 +195,10 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                 latency.observe(now_ns().saturating_sub(d.msg.header.stamp_ns) as f64 * 1e-9);
             }
         }
+        if worker_gone.get() {
+            svc.health.set_problem("the cleaning worker stopped");
+            anyhow::bail!("the cleaning worker stopped: no window can be cleaned");
+        }
     }
     drop(work_tx);
     let _ = tokio::task::spawn_blocking(move || worker.join()).await;
@@ -214,7 +219,19 @@ fn spawn_worker(
         .spawn(move || {
             for w in rx {
                 let t = Instant::now();
-                match clean_window(&cleaner, archive.as_ref(), &cell, w) {
+                let id = w.id;
+                // A panic in the filters (a bug some cloud finds) loses that window, counted,
+                // and not the worker.
+                let cleaned = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    clean_window(&cleaner, archive.as_ref(), &cell, w)
+                }))
+                .unwrap_or_else(|p| {
+                    Err(anyhow::anyhow!(
+                        "Window {id}: cleaning panicked: {}",
+                        layerguard_runtime::service::panic_message(&*p)
+                    ))
+                });
+                match cleaned {
                     Ok(msg) => {
                         if done
                             .send(Done {

@@ -148,7 +148,10 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                     dropped.with_label_values(&["behind"]).inc();
                     tracing::warn!("The inspector is behind: window {} dropped.", w.window);
                 }
-                Err(TrySendError::Disconnected(_)) => anyhow::bail!("the analysis worker stopped"),
+                Err(TrySendError::Disconnected(_)) => {
+                    svc.health.set_problem("the analysis worker stopped");
+                    anyhow::bail!("the analysis worker stopped: no window can be judged");
+                }
             },
             Some(j) = done_rx.recv() => {
                 let verdict = match j.verdict {
@@ -222,12 +225,22 @@ fn spawn_worker(
         .spawn(move || {
             for window in rx {
                 let t = std::time::Instant::now();
-                let verdict = points::unpack_xyz(&window.points)
-                    .map_err(|e| e.to_string())
-                    .and_then(|pts| {
-                        let plane = Plane::try_from(window.plane).ok();
-                        analyzer.analyze(&pts, plane).map_err(|e| e.to_string())
-                    });
+                // A panic in the analysis (a bug some window finds) loses that window,
+                // counted as failed, and not the worker.
+                let verdict = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    points::unpack_xyz(&window.points)
+                        .map_err(|e| e.to_string())
+                        .and_then(|pts| {
+                            let plane = Plane::try_from(window.plane).ok();
+                            analyzer.analyze(&pts, plane).map_err(|e| e.to_string())
+                        })
+                }))
+                .unwrap_or_else(|p| {
+                    Err(format!(
+                        "the analysis panicked: {}",
+                        layerguard_runtime::service::panic_message(&*p)
+                    ))
+                });
                 let judged = Judged {
                     window,
                     verdict,

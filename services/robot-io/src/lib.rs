@@ -355,7 +355,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
     let mut failsafe_told = false;
     let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Executed>();
     let keep_alive = Duration::from_millis(c.keep_alive_ms);
-    let command_task = tokio::spawn(command_loop(
+    let mut command_task = tokio::spawn(command_loop(
         sink,
         cmd_rx,
         done_tx,
@@ -385,6 +385,22 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
     loop {
         tokio::select! {
             _ = svc.shutdown.wait() => break,
+            // The command task ends only at shutdown. Before it, it died (a panic): no
+            // pause can reach the controller any more, so robot-io must not go on looking
+            // healthy. It exits; its token goes (alerting sees robot-io down) and the
+            // supervisor restarts it.
+            ended = &mut command_task => {
+                if svc.shutdown.is_triggered() {
+                    return Ok(());
+                }
+                let why = match ended {
+                    Ok(()) => "it returned".to_owned(),
+                    Err(e) => e.to_string(),
+                };
+                let problem = format!("the command task stopped ({why}): no pause can reach the controller");
+                svc.health.set_problem(problem.clone());
+                anyhow::bail!(problem);
+            }
             ev = source.next() => match ev {
                 StateEvent::Connected(peer) => {
                     reconnects.inc();

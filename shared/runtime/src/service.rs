@@ -147,6 +147,15 @@ where
     }
 }
 
+/// The message of a caught panic (`catch_unwind`'s payload).
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_owned())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "no message".into())
+}
+
 /// `e` and its causes in one line, `a: b: c`, each cause left out when the text so far
 /// already ends with it (an error whose message quotes its source, as `#[error("x: {0}")]`
 /// with `#[from]` does, would otherwise print its source twice).
@@ -191,5 +200,13 @@ mod error_chain_tests {
         );
         let io = anyhow::Error::new(std::io::Error::other("disk full")).context("writing b");
         assert_eq!(error_chain(&io), "writing b: disk full");
+    }
+
+    #[test]
+    fn a_caught_panic_says_what_it_said() {
+        let p = std::panic::catch_unwind(|| panic!("window {} is odd", 7)).expect_err("panics");
+        assert_eq!(super::panic_message(&*p), "window 7 is odd");
+        let p = std::panic::catch_unwind(|| panic!("plain")).expect_err("panics");
+        assert_eq!(super::panic_message(&*p), "plain");
     }
 }
