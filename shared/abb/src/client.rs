@@ -54,6 +54,10 @@ impl Default for ClientOptions {
     }
 }
 
+/// How long a reply that ends in a number (codes 3 and 4) must stay quiet to be whole: the
+/// rest of one SocketSend arrives within microseconds on a LAN.
+pub const REPLY_SETTLE: Duration = Duration::from_millis(20);
+
 /// What can go wrong talking to the controller.
 #[derive(Debug, Error)]
 pub enum ClientError {
@@ -220,8 +224,19 @@ impl CommandClient {
                 });
             }
             reply.extend_from_slice(&chunk[..n]);
-            if let Some(result) = parse_reply(request, &reply) {
-                return result.map_err(ClientError::from);
+            // Parse; while a reply that ends in a number keeps growing, parse again.
+            while let Some(result) = parse_reply(request, &reply) {
+                if result.is_err() || !request.reply_ends_in_a_number() {
+                    return result.map_err(ClientError::from);
+                }
+                // The server ends no reply: "4 1 … 6" may be all of "4 1 … 60.5" or its
+                // first read. A reply is one SocketSend, so the rest, if any, follows at
+                // once: it must stay quiet for REPLY_SETTLE to be whole.
+                match timeout(REPLY_SETTLE, self.stream.read(&mut chunk)).await {
+                    Err(_) | Ok(Ok(0)) => return result.map_err(ClientError::from),
+                    Ok(Ok(n)) => reply.extend_from_slice(&chunk[..n]),
+                    Ok(Err(e)) => return Err(e.into()),
+                }
             }
         }
     }

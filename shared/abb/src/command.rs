@@ -136,6 +136,12 @@ pub enum EncodeError {
 }
 
 impl Request {
+    /// Its reply ends in a number (codes 3 and 4): with no terminator, the end of the
+    /// reply is only the end of what the server sent.
+    pub fn reply_ends_in_a_number(&self) -> bool {
+        matches!(self, Request::GetJoints | Request::GetCartesian)
+    }
+
     /// The instruction code.
     pub fn code(&self) -> u16 {
         match self {

@@ -17,7 +17,7 @@ use layerguard_abb::logger::{encode_raw_frame, encode_text_cartesian, encode_tex
 use layerguard_abb::{JointsDeg, LoggerFormat, wall_clock_ns};
 use thiserror::Error;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::{TcpListener, TcpSocket, TcpStream};
 use tokio::sync::{Notify, broadcast, watch};
 use tokio::task::JoinHandle;
 use tokio::time::{Instant, MissedTickBehavior, interval, sleep, timeout};
@@ -93,6 +93,22 @@ pub struct Emulator {
     tasks: Vec<JoinHandle<()>>,
 }
 
+/// Binds `addr` without listening yet: the port is taken (and known) while a connect to
+/// it is refused, as before a RAPID task's `SocketListen`.
+fn reserve(what: &'static str, addr: SocketAddr) -> Result<(TcpSocket, SocketAddr), StartError> {
+    let bind_error = |source| StartError::Bind { what, addr, source };
+    let socket = if addr.is_ipv4() {
+        TcpSocket::new_v4()
+    } else {
+        TcpSocket::new_v6()
+    }
+    .map_err(bind_error)?;
+    socket.set_reuseaddr(true).map_err(bind_error)?;
+    socket.bind(addr).map_err(bind_error)?;
+    let local = socket.local_addr().map_err(bind_error)?;
+    Ok((socket, local))
+}
+
 async fn bind(
     what: &'static str,
     addr: SocketAddr,
@@ -111,7 +127,17 @@ impl Emulator {
         let path = tool_path(config.job.scene.as_deref())?;
         let controller = Controller::new(&config, path, std::time::Instant::now())?;
         let (command, command_addr) = bind("command server", config.command.bind).await?;
-        let (logger, logger_addr) = bind("logger", config.logger.bind).await?;
+        let (logger, logger_addr) = reserve("logger", config.logger.bind)?;
+        let logger = if config.logger.start_delay_ms == 0 {
+            let listen_error = |source| StartError::Bind {
+                what: "logger",
+                addr: logger_addr,
+                source,
+            };
+            LoggerPort::Listening(logger.listen(1024).map_err(listen_error)?)
+        } else {
+            LoggerPort::Held(logger)
+        };
         let (sim_link, sim_link_addr) = bind("sim link", config.sim_link.bind).await?;
         let shared = Arc::new(Shared {
             controller: Mutex::new(controller),
@@ -366,8 +392,15 @@ async fn serve_commands(
     }
 }
 
+/// The logger's port at start: listening at once, or held until the task's start delay
+/// has passed.
+enum LoggerPort {
+    Listening(TcpListener),
+    Held(TcpSocket),
+}
+
 async fn logger_server(
-    first: TcpListener,
+    first: LoggerPort,
     addr: SocketAddr,
     config: LoggerConfig,
     shared: Arc<Shared>,
@@ -375,11 +408,22 @@ async fn logger_server(
 ) {
     let task_start = Instant::now();
     let started = rapid_date_time(wall_clock_ns() / 1_000_000_000);
+    // LOGGER_raw.mod waits (`WaitTime 1`) before it creates its socket: until then a
+    // client's connect is refused, not queued. The port is held, not listened on.
     if !pause(config.start_delay_ms, &mut stop).await {
         return;
     }
+    let mut next = match first {
+        LoggerPort::Listening(l) => Some(l),
+        LoggerPort::Held(socket) => match socket.listen(1024) {
+            Ok(l) => Some(l),
+            Err(e) => {
+                warn!("The logger cannot listen on {addr} ({e}); retrying.");
+                None
+            }
+        },
+    };
     let period = Duration::from_millis(config.period_ms());
-    let mut next = Some(first);
     loop {
         let listener = match next.take() {
             Some(l) => l,

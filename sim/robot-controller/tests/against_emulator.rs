@@ -315,6 +315,13 @@ fn on_path(tcp: &Isometry3<f64>, tolerance: f64) {
 async fn raw_logger_streams_the_joints_of_the_path() {
     let config = config(JobStart::Immediately);
     let emulator = Emulator::start(config.clone()).await.unwrap();
+    // As LOGGER_raw.mod: no socket in the task's first second (`WaitTime 1`).
+    let early = LoggerClient::connect(emulator.logger_addr(), LoggerFormat::Raw, LIMIT).await;
+    assert!(
+        early.is_err(),
+        "the logger took a client in its first second"
+    );
+    tokio::time::sleep(Duration::from_millis(1100)).await;
     let mut logger = LoggerClient::connect(emulator.logger_addr(), LoggerFormat::Raw, LIMIT)
         .await
         .unwrap();

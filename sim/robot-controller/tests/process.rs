@@ -67,6 +67,8 @@ async fn a_reconnecting_logger_survives_the_emulator_killed_and_restarted() {
     let mut frames = 0;
     while frames < 3 {
         match timeout(LIMIT, logger.next_event()).await.unwrap() {
+            // Refused in the logger's first second, as LOGGER_raw.mod (WaitTime 1).
+            LoggerEvent::ConnectFailed { retry_in, .. } => assert!(retry_in <= backoff.max),
             LoggerEvent::Connected { peer } => assert_eq!(peer, addrs.logger),
             LoggerEvent::Frame(_) => frames += 1,
             other => panic!("{other:?}"),
