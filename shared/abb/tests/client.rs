@@ -25,6 +25,11 @@ fn options(reply_timeout: Duration) -> ClientOptions {
 /// A peer that answers the first request with `reply` and then keeps the socket open
 /// until the client goes.
 async fn scripted(reply: &'static [u8]) -> std::net::SocketAddr {
+    scripted_in_pieces(vec![reply]).await
+}
+
+/// [`scripted`], the reply sent in `pieces` 5 ms apart (one reply split across reads).
+async fn scripted_in_pieces(pieces: Vec<&'static [u8]>) -> std::net::SocketAddr {
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     tokio::spawn(async move {
@@ -32,7 +37,13 @@ async fn scripted(reply: &'static [u8]) -> std::net::SocketAddr {
         let mut buf = [0u8; 80];
         let n = sock.read(&mut buf).await.unwrap();
         assert!(n > 0);
-        sock.write_all(reply).await.unwrap();
+        for (i, piece) in pieces.iter().enumerate() {
+            if i > 0 {
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+            sock.write_all(piece).await.unwrap();
+            sock.flush().await.unwrap();
+        }
         // Hold the connection until the client closes it.
         while sock.read(&mut buf).await.is_ok_and(|n| n > 0) {}
     });
@@ -73,19 +84,7 @@ async fn a_reply_for_another_request_is_unexpected() {
 async fn a_reply_split_after_a_number_is_read_whole() {
     // "4 1 10 20 30 40 50 6" parses as six joints; the server's "0.5" comes in a second
     // read: the reply is 60.5, not 6.
-    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    tokio::spawn(async move {
-        let (mut sock, _) = listener.accept().await.unwrap();
-        let mut buf = [0u8; 80];
-        let n = sock.read(&mut buf).await.unwrap();
-        assert!(n > 0);
-        sock.write_all(b"4 1 10 20 30 40 50 6").await.unwrap();
-        sock.flush().await.unwrap();
-        tokio::time::sleep(Duration::from_millis(5)).await;
-        sock.write_all(b"0.5").await.unwrap();
-        while sock.read(&mut buf).await.is_ok_and(|n| n > 0) {}
-    });
+    let addr = scripted_in_pieces(vec![b"4 1 10 20 30 40 50 6", b"0.5"]).await;
     let mut client = CommandClient::connect(addr, options(LIMIT)).await.unwrap();
     let j = timeout(LIMIT, client.get_joints()).await.unwrap().unwrap();
     assert_eq!(j, JointsDeg([10.0, 20.0, 30.0, 40.0, 50.0, 60.5]));

@@ -201,12 +201,25 @@ async fn read_request(stream: &mut TcpStream, max_body: usize) -> std::io::Resul
 mod tests {
     use super::*;
 
-    async fn send(addr: SocketAddr, raw: &[u8]) -> String {
+    /// Sends `pieces` 50 ms apart (then half-closes when `half_close`) and reads the answer.
+    async fn exchange(addr: SocketAddr, pieces: &[&[u8]], half_close: bool) -> String {
         let mut s = TcpStream::connect(addr).await.expect("connect");
-        s.write_all(raw).await.expect("send");
+        for (i, piece) in pieces.iter().enumerate() {
+            if i > 0 {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+            s.write_all(piece).await.expect("send");
+        }
+        if half_close {
+            s.shutdown().await.expect("half-close");
+        }
         let mut out = String::new();
         s.read_to_string(&mut out).await.expect("read");
         out
+    }
+
+    async fn send(addr: SocketAddr, raw: &[u8]) -> String {
+        exchange(addr, &[raw], false).await
     }
 
     async fn echo_server(max_body: usize) -> (SocketAddr, Shutdown) {
@@ -239,14 +252,8 @@ mod tests {
         assert!(r.starts_with("HTTP/1.1 200 OK"), "{r}");
         assert!(r.ends_with("POST /pager hello world"), "{r}");
         // The body in a second packet, after the head.
-        let mut s = TcpStream::connect(addr).await.expect("connect");
-        s.write_all(b"POST /a HTTP/1.1\r\ncontent-length: 3\r\n\r\n")
-            .await
-            .expect("head");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-        s.write_all(b"abc").await.expect("body");
-        let mut out = String::new();
-        s.read_to_string(&mut out).await.expect("read");
+        let head: &[u8] = b"POST /a HTTP/1.1\r\ncontent-length: 3\r\n\r\n";
+        let out = exchange(addr, &[head, b"abc"], false).await;
         assert!(out.ends_with("POST /a abc"), "{out}");
         stop.trigger();
     }
@@ -269,20 +276,16 @@ mod tests {
         let r = send(addr, b"POST / HTTP/1.1\r\nContent-Length: x\r\n\r\n").await;
         assert!(r.starts_with("HTTP/1.1 400"), "{r}");
         // The peer half-closes before the body is complete.
-        let mut s = TcpStream::connect(addr).await.expect("connect");
-        s.write_all(b"POST / HTTP/1.1\r\nContent-Length: 5\r\n\r\nab")
-            .await
-            .expect("send");
-        s.shutdown().await.expect("half-close");
-        let mut out = String::new();
-        s.read_to_string(&mut out).await.expect("read");
+        let out = exchange(
+            addr,
+            &[b"POST / HTTP/1.1\r\nContent-Length: 5\r\n\r\nab"],
+            true,
+        )
+        .await;
         assert!(out.starts_with("HTTP/1.1 400"), "{out}");
         let mut huge = b"GET / HTTP/1.1\r\nX: ".to_vec();
         huge.resize(MAX_HEAD + 100, b'a');
-        let mut s = TcpStream::connect(addr).await.expect("connect");
-        s.write_all(&huge).await.expect("send");
-        let mut out = String::new();
-        s.read_to_string(&mut out).await.expect("read");
+        let out = send(addr, &huge).await;
         assert!(out.starts_with("HTTP/1.1 431"), "{out}");
         // After all that the server still answers.
         let r = send(addr, b"GET /ok HTTP/1.1\r\n\r\n").await;
