@@ -34,23 +34,9 @@ fn cpu_time() -> Duration {
         .unwrap_or_default()
 }
 
-fn height(x: f64, y: f64) -> f64 {
-    let inside = 10.0 - x.abs();
-    if inside <= 0.0 {
-        return 0.0;
-    }
-    let roll = 0.6;
-    let mut z = if inside < roll {
-        5.0 - roll + (roll * roll - (roll - inside).powi(2)).sqrt()
-    } else {
-        5.0
-    };
-    if inside < roll * 0.05 {
-        z *= inside / (roll * 0.05);
-    }
-    z + (-((x - 3.0).powi(2) + (y - 8.0).powi(2)) / 0.8).exp()
-        - 0.8 * (-((x + 4.0).powi(2) + (y - 17.0).powi(2)) / 0.8).exp()
-}
+#[path = "common/block.rs"]
+mod block;
+use block::height;
 
 fn scan(profiles: usize) -> Vec<Point3<f32>> {
     let mut rng = ChaCha8Rng::seed_from_u64(1);

@@ -21,26 +21,9 @@ use rand_distr::{Distribution, Normal};
 
 const WIDTH: usize = 1280;
 
-fn height(x: f64, y: f64) -> f64 {
-    let half = 10.0;
-    let roll = 0.6;
-    let inside = half - x.abs();
-    if inside <= 0.0 {
-        return 0.0;
-    }
-    // Quarter-circle roll-off at the edges, falling to the substrate.
-    let mut z = if inside < roll {
-        5.0 - roll + (roll * roll - (roll - inside).powi(2)).sqrt()
-    } else {
-        5.0
-    };
-    if inside < roll * 0.05 {
-        z *= inside / (roll * 0.05);
-    }
-    let bulge = 1.0 * (-((x - 3.0).powi(2) + (y - 8.0).powi(2)) / 0.8).exp();
-    let dent = -0.8 * (-((x + 4.0).powi(2) + (y - 17.0).powi(2)) / 0.8).exp();
-    z + bulge + dent
-}
+#[path = "common/block.rs"]
+mod block;
+use block::height;
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
