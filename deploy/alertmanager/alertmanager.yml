@@ -1,8 +1,10 @@
 # Alertmanager for layerguard cells: Prometheus (deploy/prometheus/prometheus.yml,
 # `alerting:`) sends it the alerts of deploy/prometheus/rules.yml; it groups them per cell
-# and alert, routes them by severity and posts them to webhooks (a chat, pager or ticket
-# system's incoming webhook: replace the URLs with yours). Checked by `amtool check-config`
-# and `amtool config routes test` in tests/e2e/deploy_files.rs.
+# and alert, routes them by severity and posts them to webhooks. The URLs below are the
+# cell's alert inbox (compose's `alert-webhook`, `layerguard alert-inbox`), which logs every
+# notification: replace them with your pager's and chat's incoming webhooks to reach a phone
+# (README, "Alerts on a phone"). Checked by `amtool check-config` and `amtool config routes
+# test` in tests/e2e/deploy_files.rs.
 route:
   receiver: operator-chat
   group_by: [cell, alertname]
