@@ -413,21 +413,33 @@ pub fn mean_distances_threads(
             .collect();
         return mean_distances_threads(&snapped, profiles, k, threads);
     }
-    if let Some(d) = Duplicates::beyond(points, kk) {
-        // The same values from the cloud with each pile of identical points cut to kk
-        // copies: the search over a pile costs its size per query.
-        let inner = mean_distances_threads(&d.kept, None, k, threads);
-        return d.of.iter().map(|&j| inner[j as usize]).collect();
-    }
     let profiles = profiles.filter(|p| p.points() == n);
     let (roles, density) = choose_roles(points, kk);
     let (typical, stray) = match profiles.and_then(|p| typical_kth(points, p, kk).map(|t| (p, t))) {
         Some((p, t)) => (t, StrayRule::Given(strays(points, p, t))),
         None => (density, StrayRule::Neighbours),
     };
-    let Some(index) = Index::build(points, typical, roles, stray) else {
-        return kdtree_threads(points, k, threads);
+    // A pile of identical points lands in one column; every query in it would scan the
+    // whole pile. Only when a column is that heavy is the cloud hashed for piles (a pass
+    // the usual scan does not pay), and the piles cut to kk copies.
+    let cut = |index_heaviest: Option<usize>| {
+        index_heaviest
+            .is_none_or(|h| h > PILE_CHECK)
+            .then(|| Duplicates::beyond(points, kk))
+            .flatten()
+            .map(|d| {
+                let inner = mean_distances_threads(&d.kept, None, k, threads);
+                d.of.iter()
+                    .map(|&j| inner[j as usize])
+                    .collect::<Vec<f32>>()
+            })
     };
+    let Some(index) = Index::build(points, typical, roles, stray) else {
+        return cut(None).unwrap_or_else(|| kdtree_threads(points, k, threads));
+    };
+    if let Some(mean) = cut(Some(index.heaviest)) {
+        return mean;
+    }
     let mut sorted = vec![0.0f32; index.cols.pts.len()];
     let bands = index.cols.bands(threads.get());
     if bands.len() == 1 {
@@ -548,6 +560,10 @@ const BLOCK: usize = 4;
 /// A column with more core points than this has them sorted and searched along the
 /// column axis.
 const HEAVY: usize = 24;
+/// A column with more points than this may hold a pile of identical points: the cloud is
+/// then checked for piles ([`Duplicates`]). A pile of fewer costs at most this many
+/// distances per query in it.
+const PILE_CHECK: usize = 16 * HEAVY;
 /// A run of neighbouring columns up to this long is scanned whole.
 const RUN: usize = 96;
 /// First threshold of a query: the previous query's k-th squared distance times
@@ -1240,6 +1256,8 @@ struct Level {
 /// The columns, the pyramid of their blocks' core boxes, and the strays again.
 struct Index {
     cols: Columns,
+    /// Points in the fullest column.
+    heaviest: usize,
     /// Blocks per row of blocks.
     bu: usize,
     /// Level 0: one box per block; the last level has one box.
@@ -1292,8 +1310,10 @@ impl Index {
         let (mut pts, mut start) = Soa::sort(n, av.n * stride, xyz, |i| slot[i] as usize, padding);
         drop(slot);
         let keys = move |iv: usize| (0..au.n).map(move |iu| iv * stride + 2 * iu);
+        let mut heaviest = 0;
         for key in (0..av.n).flat_map(keys) {
             let (from, to) = (start[key] as usize, start[key + 1] as usize);
+            heaviest = heaviest.max(to - from);
             if to - from > HEAVY {
                 pts.sort_along(wa, from, to);
             }
@@ -1393,6 +1413,7 @@ impl Index {
         });
         Some(Self {
             cols,
+            heaviest,
             bu,
             levels,
             strays,
