@@ -901,16 +901,25 @@ async fn the_zenoh_configs_drop_a_message_over_their_bound_and_the_bus_goes_on()
                 .map_err(|e| anyhow::anyhow!("{e}"))
         }
     };
-    // The subscription reaches the edge through the router: retry the first message.
-    let mut first = None;
-    for _ in 0..20 {
-        put(1 << 20).await?;
-        first = received(&sub, Duration::from_millis(500)).await;
-        if first.is_some() {
-            break;
+    // Puts `n` bytes until one arrives, up to 20 times 0.5 s: what arrived.
+    let put_until_received = |n: usize| {
+        let (put, sub) = (&put, &sub);
+        async move {
+            for _ in 0..20 {
+                put(n).await?;
+                if let Some(got) = received(sub, Duration::from_millis(500)).await {
+                    return Ok::<_, anyhow::Error>(Some(got));
+                }
+            }
+            Ok(None)
         }
-    }
-    assert_eq!(first, Some(1 << 20), "1 MiB crosses the router");
+    };
+    // The subscription reaches the edge through the router: retry the first message.
+    assert_eq!(
+        put_until_received(1 << 20).await?,
+        Some(1 << 20),
+        "1 MiB crosses the router"
+    );
     put(20 << 20).await?;
     assert_eq!(
         received(&sub, Duration::from_secs(10)).await,
@@ -924,15 +933,11 @@ async fn the_zenoh_configs_drop_a_message_over_their_bound_and_the_bus_goes_on()
         "40 MiB, over the 32 MiB bound, is dropped"
     );
     // And the bus carries on (a link zenoh closed over it comes back by itself).
-    let mut after = None;
-    for _ in 0..20 {
-        put(1 << 10).await?;
-        after = received(&sub, Duration::from_millis(500)).await;
-        if after.is_some() {
-            break;
-        }
-    }
-    assert_eq!(after, Some(1 << 10), "the next message crosses");
+    assert_eq!(
+        put_until_received(1 << 10).await?,
+        Some(1 << 10),
+        "the next message crosses"
+    );
     Ok(())
 }
 
