@@ -14,6 +14,7 @@ mod calibrate;
 mod clean;
 mod dataset;
 mod demo;
+mod job;
 mod router;
 mod train;
 
@@ -39,6 +40,8 @@ enum Command {
     Train(train::Args),
     /// Calibrate the sensor mounting.
     Calibrate(calibrate::Args),
+    /// Print jobs: stream one to a controller, or print the demo's raster as one.
+    Job(job::Args),
     /// Run a Zenoh router for the cell (what zenohd does).
     Router(router::Args),
     /// Listen for alert webhooks (Alertmanager, Grafana): log them, serve the newest.
@@ -54,6 +57,7 @@ fn main() -> ExitCode {
         Command::Dataset(a) => dataset::run(a),
         Command::Train(a) => train::run(a),
         Command::Calibrate(a) => calibrate::run(a),
+        Command::Job(a) => job::run(a),
         Command::Router(a) => router::run(a),
         Command::AlertInbox(a) => alert_inbox::run(a),
     };

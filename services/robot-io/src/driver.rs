@@ -7,7 +7,7 @@ use std::future::Future;
 use std::time::Duration;
 
 use layerguard_abb::client::{Backoff, ClientOptions, LoggerEvent, ReconnectingLogger};
-use layerguard_abb::{CommandClient, LoggerFormat, LoggerFrame};
+use layerguard_abb::{ClientError, CommandClient, LoggerFormat, LoggerFrame, ReplyError};
 use nalgebra::Isometry3;
 
 use crate::io_map::IoMap;
@@ -175,10 +175,33 @@ impl CommandSink for AbbCommands {
             Step::LaserOff => self.map.laser_off.clone(),
             Step::StopMotion => self.map.stop.clone(),
         };
+        let stop = self.map.stop.clone();
         let client = self.connected().await?;
         let mut done = Vec::with_capacity(commands.len());
         for c in &commands {
-            if let Err(e) = client.acknowledged(&c.request).await {
+            let mut sent = client.acknowledged(&c.request).await;
+            if matches!(sent, Err(ClientError::Reply(ReplyError::BufferFull { .. }))) {
+                // A full motion ring refuses the forced outputs too (SERVER_command.mod
+                // checks the ring before any output): a streamed job is running. The stop
+                // commands empty the ring, then the output goes again.
+                tracing::warn!(
+                    "{}: the controller's motion ring is full; stopping the motion first.",
+                    c.text
+                );
+                let mut stopped = Ok(());
+                for s in &stop {
+                    stopped = client.acknowledged(&s.request).await;
+                    if stopped.is_err() {
+                        break;
+                    }
+                    done.push(format!("{}: OK (the ring was full)", s.text));
+                }
+                sent = match stopped {
+                    Ok(()) => client.acknowledged(&c.request).await,
+                    Err(e) => Err(e),
+                };
+            }
+            if let Err(e) = sent {
                 // After any error the RAPID command stream may be out of step: start afresh.
                 self.client = None;
                 let before = if done.is_empty() {

@@ -35,6 +35,26 @@ pub mod code {
     pub const SET_WORK_OBJECT: u16 = 7;
     /// Set the speed data used by later moves.
     pub const SET_SPEED: u16 = 8;
+    /// Set the zone data used by later moves.
+    pub const SET_ZONE: u16 = 9;
+    /// Queue a linear move (`MoveL`).
+    pub const MOVE_L: u16 = 1;
+    /// Queue a joint move (`MoveJ`).
+    pub const MOVE_J: u16 = 10;
+    /// Queue a linear move that switches the beam at its start (`TriggL`).
+    pub const TRIGG_L: u16 = 11;
+    /// Queue an external axis move.
+    pub const EXTERNAL_AXIS: u16 = 12;
+    /// Queue a wait for a digital input (`WaitDI`).
+    pub const WAIT_INPUT: u16 = 93;
+    /// Queue a wait (`WaitTime`).
+    pub const WAIT_TIME: u16 = 94;
+    /// Queue a group output (`SetGO` when the motion task reaches it).
+    pub const QUEUE_GROUP_OUTPUT: u16 = 95;
+    /// Queue an analog output.
+    pub const QUEUE_ANALOG_OUTPUT: u16 = 96;
+    /// Queue a digital output.
+    pub const QUEUE_DIGITAL_OUTPUT: u16 = 97;
     /// Force a group output now (`SetGO`).
     pub const FORCE_GROUP_OUTPUT: u16 = 85;
     /// Force an analog output now (`SetAO`).
@@ -59,6 +79,112 @@ pub struct Speed {
     pub linear_external_mm_s: f64,
     /// `v_reax`, deg/s.
     pub rotational_external_deg_s: f64,
+}
+
+/// Zone data for later moves (code 9).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Zone {
+    /// A fine point: the robot stops at every target (the zone sizes are then 0).
+    pub fine: bool,
+    /// `pzone_tcp`, mm.
+    pub tcp_mm: f64,
+    /// `pzone_ori`, mm.
+    pub orientation_mm: f64,
+    /// `zone_ori`, degrees.
+    pub orientation_deg: f64,
+}
+
+/// A job instruction: `SERVER_command.mod` puts it in the 48-slot ring that the motion task
+/// (`SERVER_motion.mod`) runs in order, and answers `BUFFER_OK`, or `BUFFER_FULL` without
+/// queueing it when the ring is full. Targets are the TCP of the current tool in the current
+/// work object, mm; the speed and zone are the ones set when the instruction is queued.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Instruction {
+    /// `1 x y z q1 q2 q3 q4 #`: `MoveL`.
+    MoveL(Isometry3<f64>),
+    /// `10 x y z q1 q2 q3 q4 #`: `MoveJ`.
+    MoveJ(Isometry3<f64>),
+    /// `11 x y z q1 q2 q3 q4 on #`: `TriggL`, the beam switched on (`on` ≥ 1) or off at the
+    /// move's start, by the trigger output of the configured laser (`Do_FL_RayoLaserEnc` for a
+    /// Rofin, `TdoPStartStat` for a Trumpf).
+    TriggL {
+        /// The target.
+        target: Isometry3<f64>,
+        /// Beam on (true) or off along the move.
+        laser_on: bool,
+    },
+    /// `12 axis position speed #`: external axis 1 (`eax_b`) or 2 (`eax_c`) to `position`,
+    /// degrees, at `speed` deg/s (`v_reax`).
+    ExternalAxis {
+        /// 1 or 2.
+        axis: u8,
+        /// Degrees.
+        position_deg: f64,
+        /// deg/s.
+        speed_deg_s: f64,
+    },
+    /// `93 index 0|1 #`: wait until digital input `index` of the module's table is set or
+    /// reset.
+    WaitInput {
+        /// Position in the `CASE` table of code 93.
+        index: u8,
+        /// The awaited value.
+        on: bool,
+    },
+    /// `94 seconds #`: `WaitTime`.
+    WaitTime {
+        /// Seconds.
+        seconds: f64,
+    },
+    /// `95 index value #`: the group output when the motion task reaches it.
+    GroupOutput {
+        /// Position in the `CASE` table of code 95 (as 85's).
+        index: u8,
+        /// The group's value.
+        value: u32,
+    },
+    /// `96 index value #`: the analog output when the motion task reaches it.
+    AnalogOutput {
+        /// Position in the `CASE` table of code 96 (as 86's).
+        index: u8,
+        /// The analog value.
+        value: f64,
+    },
+    /// `97 index 0|1 #`: the digital output when the motion task reaches it.
+    DigitalOutput {
+        /// Position in the `CASE` table of code 97 (as 87's).
+        index: u8,
+        /// Set or reset.
+        on: bool,
+    },
+}
+
+impl Instruction {
+    /// The instruction code.
+    pub fn code(&self) -> u16 {
+        match self {
+            Instruction::MoveL(_) => code::MOVE_L,
+            Instruction::MoveJ(_) => code::MOVE_J,
+            Instruction::TriggL { .. } => code::TRIGG_L,
+            Instruction::ExternalAxis { .. } => code::EXTERNAL_AXIS,
+            Instruction::WaitInput { .. } => code::WAIT_INPUT,
+            Instruction::WaitTime { .. } => code::WAIT_TIME,
+            Instruction::GroupOutput { .. } => code::QUEUE_GROUP_OUTPUT,
+            Instruction::AnalogOutput { .. } => code::QUEUE_ANALOG_OUTPUT,
+            Instruction::DigitalOutput { .. } => code::QUEUE_DIGITAL_OUTPUT,
+        }
+    }
+
+    /// Whether it moves the robot or an external axis.
+    pub fn is_motion(&self) -> bool {
+        matches!(
+            self,
+            Instruction::MoveL(_)
+                | Instruction::MoveJ(_)
+                | Instruction::TriggL { .. }
+                | Instruction::ExternalAxis { .. }
+        )
+    }
 }
 
 /// The six robot joints as the controller reports them (`robax.rax_1..rax_6`), degrees.
@@ -108,7 +234,11 @@ pub enum Request {
         /// Set (1) or reset (0).
         on: bool,
     },
-    /// `100 #`.
+    /// `9 fine pzone_tcp pzone_ori zone_ori #`.
+    SetZone(Zone),
+    /// A job instruction for the motion ring.
+    Queue(Instruction),
+    /// `100 #`: empties the ring, and the motion task's cancel handler stops the robot.
     CancelMotion,
     /// `99 #`: the server resets, closes the socket and answers nothing.
     Close,
@@ -151,6 +281,8 @@ impl Request {
             Request::SetTool(_) => code::SET_TOOL,
             Request::SetWorkObject(_) => code::SET_WORK_OBJECT,
             Request::SetSpeed(_) => code::SET_SPEED,
+            Request::SetZone(_) => code::SET_ZONE,
+            Request::Queue(i) => i.code(),
             Request::ForceGroupOutput { .. } => code::FORCE_GROUP_OUTPUT,
             Request::ForceAnalogOutput { .. } => code::FORCE_ANALOG_OUTPUT,
             Request::ForceDigitalOutput { .. } => code::FORCE_DIGITAL_OUTPUT,
@@ -182,16 +314,44 @@ impl Request {
             | Request::GetJoints
             | Request::CancelMotion
             | Request::Close => {}
-            Request::SetTool(pose) | Request::SetWorkObject(pose) => {
-                let t = pose.translation.vector;
-                push(t.x, 3, "x")?;
-                push(t.y, 3, "y")?;
-                push(t.z, 3, "z")?;
-                let q = pose.rotation.quaternion();
-                push(q.w, 6, "q1")?;
-                push(q.i, 6, "q2")?;
-                push(q.j, 6, "q3")?;
-                push(q.k, 6, "q4")?;
+            Request::SetTool(pose)
+            | Request::SetWorkObject(pose)
+            | Request::Queue(Instruction::MoveL(pose) | Instruction::MoveJ(pose)) => {
+                push_pose(&mut push, pose)?;
+            }
+            Request::Queue(Instruction::TriggL { target, laser_on }) => {
+                push_pose(&mut push, target)?;
+                push(f64::from(u8::from(*laser_on)), 0, "on")?;
+            }
+            Request::Queue(Instruction::ExternalAxis {
+                axis,
+                position_deg,
+                speed_deg_s,
+            }) => {
+                push(f64::from(*axis), 0, "axis")?;
+                push(*position_deg, 4, "position")?;
+                push(*speed_deg_s, 3, "speed")?;
+            }
+            Request::Queue(Instruction::WaitTime { seconds }) => push(*seconds, 3, "seconds")?,
+            Request::Queue(
+                Instruction::WaitInput { index, on } | Instruction::DigitalOutput { index, on },
+            ) => {
+                push(f64::from(*index), 0, "index")?;
+                push(f64::from(u8::from(*on)), 0, "value")?;
+            }
+            Request::Queue(Instruction::GroupOutput { index, value }) => {
+                push(f64::from(*index), 0, "index")?;
+                push(f64::from(*value), 0, "value")?;
+            }
+            Request::Queue(Instruction::AnalogOutput { index, value }) => {
+                push(f64::from(*index), 0, "index")?;
+                push(*value, 4, "value")?;
+            }
+            Request::SetZone(z) => {
+                push(f64::from(u8::from(z.fine)), 0, "fine")?;
+                push(z.tcp_mm, 3, "pzone_tcp")?;
+                push(z.orientation_mm, 3, "pzone_ori")?;
+                push(z.orientation_deg, 3, "zone_ori")?;
             }
             Request::SetSpeed(s) => {
                 push(s.tcp_mm_s, 3, "v_tcp")?;
@@ -222,6 +382,22 @@ impl Request {
         }
         Ok(text.into_bytes())
     }
+}
+
+/// Pushes `x y z q1 q2 q3 q4`: lengths with 3 decimals, the quaternion with 6.
+fn push_pose(
+    push: &mut impl FnMut(f64, usize, &'static str) -> Result<(), EncodeError>,
+    pose: &Isometry3<f64>,
+) -> Result<(), EncodeError> {
+    let t = pose.translation.vector;
+    push(t.x, 3, "x")?;
+    push(t.y, 3, "y")?;
+    push(t.z, 3, "z")?;
+    let q = pose.rotation.quaternion();
+    push(q.w, 6, "q1")?;
+    push(q.i, 6, "q2")?;
+    push(q.j, 6, "q3")?;
+    push(q.k, 6, "q4")
 }
 
 /// Bytes received from a peer, kept for error reports; `Display` shows them escaped.
@@ -264,7 +440,8 @@ pub enum ReplyError {
         /// The reply.
         raw: RawBytes,
     },
-    /// `"<code> 1 BUFFER_FULL"`: the motion buffer was full and the output was NOT set.
+    /// `"<code> 1 BUFFER_FULL"`: the motion ring was full (48 instructions) and the request
+    /// was NOT done: a forced output was not set, an instruction was not queued.
     #[error("the controller did not execute request {code}, its motion buffer is full: {raw}")]
     BufferFull {
         /// The instruction code.
@@ -364,6 +541,7 @@ pub fn parse_reply(request: &Request, bytes: &[u8]) -> Option<Result<Reply, Repl
         | Request::SetTool(_)
         | Request::SetWorkObject(_)
         | Request::SetSpeed(_)
+        | Request::SetZone(_)
         | Request::CancelMotion
         | Request::Close => {
             if extra.is_empty() {
@@ -374,7 +552,8 @@ pub fn parse_reply(request: &Request, bytes: &[u8]) -> Option<Result<Reply, Repl
         }
         Request::ForceGroupOutput { .. }
         | Request::ForceAnalogOutput { .. }
-        | Request::ForceDigitalOutput { .. } => match extra {
+        | Request::ForceDigitalOutput { .. }
+        | Request::Queue(_) => match extra {
             "BUFFER_OK" => Some(Ok(Reply::Done)),
             "BUFFER_FULL" => Some(Err(ReplyError::BufferFull { code, raw: raw() })),
             e if "BUFFER_OK".starts_with(e) || "BUFFER_FULL".starts_with(e) => None,

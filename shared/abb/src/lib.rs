@@ -18,6 +18,7 @@
 //!   the frame encoders.
 //! - [`server`]: server side of the command socket: `ParseMsg` ([`MessageParser`]), the
 //!   instruction table ([`Command`]), reply encoders. Used by the emulator.
+//! - [`job`]: print job files (command lines or a CSV of poses) as [`Request`]s.
 //! - [`client`]: tokio clients: [`CommandClient`], [`LoggerClient`],
 //!   [`ReconnectingLogger`].
 //!
@@ -216,6 +217,7 @@
 pub mod client;
 pub mod command;
 pub mod io;
+pub mod job;
 pub mod logger;
 pub mod rapid;
 pub mod server;
@@ -225,7 +227,9 @@ pub use client::{
     ReconnectingLogger, StampedFrame, wall_clock_ns,
 };
 pub use command::{
-    EncodeError, JointsDeg, RawBytes, Reply, ReplyError, Request, Speed, parse_reply,
+    EncodeError, Instruction, JointsDeg, RawBytes, Reply, ReplyError, Request, Speed, Zone,
+    parse_reply,
 };
+pub use job::{Job, JobError, parse_job};
 pub use logger::{Decoded, DecoderStats, LoggerDecoder, LoggerFormat, LoggerFrame};
-pub use server::{Command, MessageParser, Parsed};
+pub use server::{Command, MessageParser, Parsed, Queued};

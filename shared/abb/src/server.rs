@@ -203,27 +203,68 @@ pub enum Command {
     ConfigureLaser(f32),
     /// 111, one parameter: feeder type (0 powder, 1 wire).
     ConfigureFeeder(f32),
-    /// A code of the module's table this crate does not model (moves, waits, group
-    /// outputs, buffered outputs) with its parameter count right.
-    Unmodelled,
+    /// 1, 10, 11, 12, 93, 94, 95, 96, 97 with their parameter counts right: an instruction
+    /// for the motion ring (the index checks are the server's).
+    Queue(Queued),
     /// A known code with the wrong parameter count, a corrupt message, or an unknown code
     /// (`DEFAULT`): answered `"<code> 0 "`.
     Bad,
 }
 
-/// Codes of `SERVER_command.mod` with the parameter counts they take, that
-/// [`Command`] does not model.
-const UNMODELLED: [(u16, usize); 9] = [
-    (1, 7),
-    (10, 7),
-    (11, 8),
-    (12, 3),
-    (93, 2),
-    (94, 1),
-    (95, 2),
-    (96, 2),
-    (97, 2),
-];
+/// An instruction for the motion ring, as received (`params{…}`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Queued {
+    /// 1: `MoveL`.
+    MoveL(RapidPose),
+    /// 10: `MoveJ`.
+    MoveJ(RapidPose),
+    /// 11: `TriggL`, laser on when `params{8}` ≥ 1 (type 111), else off (110).
+    TriggL {
+        /// The target.
+        target: RapidPose,
+        /// `params{8} >= 1`.
+        on: bool,
+    },
+    /// 12: external axis `params{1}` (1 `eax_b`, 2 `eax_c`) to `params{2}` at `params{3}`.
+    ExternalAxis {
+        /// `params{1}`.
+        axis: f32,
+        /// `params{2}`, degrees.
+        position: f32,
+        /// `params{3}`, `v_reax`.
+        speed: f32,
+    },
+    /// 93: wait for input `params{1}` to be `params{2} <> 0`.
+    WaitInput {
+        /// `params{1}`.
+        index: f32,
+        /// `params{2} <> 0`.
+        on: bool,
+    },
+    /// 94: `WaitTime params{1}`.
+    WaitTime(f32),
+    /// 95: group output `params{1}` to `params{2}` when reached.
+    GroupOutput {
+        /// `params{1}`.
+        index: f32,
+        /// `params{2}`.
+        value: f32,
+    },
+    /// 96: analog output `params{1}` to `params{2}` when reached.
+    AnalogOutput {
+        /// `params{1}`.
+        index: f32,
+        /// `params{2}`.
+        value: f32,
+    },
+    /// 97: digital output `params{1}` to `params{2} <> 0` when reached.
+    DigitalOutput {
+        /// `params{1}`.
+        index: f32,
+        /// `params{2} <> 0`.
+        on: bool,
+    },
+}
 
 impl Command {
     /// The table entry a parsed message selects.
@@ -284,7 +325,34 @@ impl Command {
             (103, 0) => Command::ResetWire,
             (110, 1) => Command::ConfigureLaser(p[0]),
             (111, 1) => Command::ConfigureFeeder(p[0]),
-            (code, n) if UNMODELLED.contains(&(code, n)) => Command::Unmodelled,
+            (1, 7) => Command::Queue(Queued::MoveL(pose())),
+            (10, 7) => Command::Queue(Queued::MoveJ(pose())),
+            (11, 8) => Command::Queue(Queued::TriggL {
+                target: pose(),
+                on: p[7] >= 1.0,
+            }),
+            (12, 3) => Command::Queue(Queued::ExternalAxis {
+                axis: p[0],
+                position: p[1],
+                speed: p[2],
+            }),
+            (93, 2) => Command::Queue(Queued::WaitInput {
+                index: p[0],
+                on: p[1] != 0.0,
+            }),
+            (94, 1) => Command::Queue(Queued::WaitTime(p[0])),
+            (95, 2) => Command::Queue(Queued::GroupOutput {
+                index: p[0],
+                value: p[1],
+            }),
+            (96, 2) => Command::Queue(Queued::AnalogOutput {
+                index: p[0],
+                value: p[1],
+            }),
+            (97, 2) => Command::Queue(Queued::DigitalOutput {
+                index: p[0],
+                on: p[1] != 0.0,
+            }),
             _ => Command::Bad,
         }
     }
@@ -412,7 +480,16 @@ mod tests {
                 external: None
             }
         );
-        assert_eq!(cmd("1 1 2 3 1 0 0 0 #"), Command::Unmodelled);
+        let Command::Queue(Queued::MoveL(target)) = cmd("1 1 2 3 1 0 0 0 #") else {
+            panic!("move");
+        };
+        assert_eq!(target.trans, [1.0, 2.0, 3.0]);
+        assert_eq!(
+            cmd("11 1 2 3 1 0 0 0 0.5 #"),
+            Command::Queue(Queued::TriggL { target, on: false })
+        );
+        assert_eq!(cmd("11 1 2 3 1 0 0 0 #"), Command::Bad);
+        assert_eq!(cmd("94 0.25 #"), Command::Queue(Queued::WaitTime(0.25)));
         assert_eq!(cmd("4.5 #"), Command::Bad);
         assert_eq!(cmd("42 #"), Command::Bad);
         let Command::SetTool(tool) = cmd("6 215.7 -22.4 473.8 0.5 0 -0.86603 0 #") else {

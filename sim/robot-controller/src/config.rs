@@ -88,6 +88,11 @@ pub struct CommandConfig {
     /// Run `FullReset` (cancel motion, laser trigger outputs off) when the client goes
     /// away, as the module's error handler does. Default `true`.
     pub reset_on_disconnect: bool,
+    /// A second command server, for a planner streaming a job beside robot-io: a
+    /// MultiTasking controller running `SERVER_command.mod` in two tasks on two ports, both
+    /// feeding the one motion ring. Default none: the stock single server, where the
+    /// planner is robot-io's only peer.
+    pub planner_bind: Option<SocketAddr>,
 }
 
 impl Default for CommandConfig {
@@ -96,6 +101,7 @@ impl Default for CommandConfig {
             bind: SocketAddr::from(([127, 0, 0, 1], 5000)),
             accept_delay_ms: 500,
             reset_on_disconnect: true,
+            planner_bind: None,
         }
     }
 }

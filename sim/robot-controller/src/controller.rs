@@ -16,13 +16,14 @@ use std::time::Instant;
 
 use layerguard_abb::JointsDeg;
 use layerguard_abb::server::{
-    Command, MessageParser, Parsed, cartesian_extra, encode_reply, joints_extra,
+    Command, MessageParser, Parsed, Queued, cartesian_extra, encode_reply, joints_extra,
 };
 use layerguard_geometry::{Cell, IkError, Isometry3, Joints, PositionerAxes};
 use layerguard_synth::RasterPath;
 use thiserror::Error;
 
 use crate::config::{Config, IoConfig};
+use crate::ring::{DIGITAL_INPUTS, Ring, Slot};
 
 /// `new_cancel_motion_handler` in `SERVER_motion.mod`: outputs set to 0 on cancel.
 const CANCEL_TRAP_RESETS: [&str; 5] = [
@@ -101,13 +102,49 @@ pub struct Sample {
     pub laser_on: bool,
     /// The laser power output over its full scale, clamped to [0, 1].
     pub laser_power: f64,
+    /// A move of the motion ring (a streamed job) is being run.
+    pub streaming: bool,
 }
 
 impl Sample {
-    /// Whether the robot is moving.
+    /// Whether the robot is moving: along the built-in path, or by a streamed move.
     pub fn moving(&self) -> bool {
-        self.phase == Phase::Running
+        self.phase == Phase::Running || self.streaming
     }
+}
+
+/// The instruction the motion task is running.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Running {
+    /// A move of the TCP (workpiece frame, the cell's tool) from `from` to `to`.
+    Move {
+        from: Isometry3<f64>,
+        to: Isometry3<f64>,
+        start: Instant,
+        seconds: f64,
+    },
+    /// An external axis move.
+    Axis {
+        from: PositionerAxes,
+        to: PositionerAxes,
+        start: Instant,
+        seconds: f64,
+    },
+    /// `WaitTime` up to `until`.
+    Wait { until: Instant },
+    /// `WaitDI` of input `index` for `on`.
+    WaitInput { index: usize, on: bool },
+    /// Done when it began (an output, an instruction that does nothing).
+    Done { at: Instant },
+}
+
+/// What the motion ring did to the robot up to an instant.
+#[derive(Debug, Default, Clone, Copy)]
+struct RingMotion {
+    /// The TCP pose it commands now.
+    tcp: Option<Isometry3<f64>>,
+    /// The positioner axes it commands now.
+    axes: Option<PositionerAxes>,
 }
 
 /// What the command server does after a received string.
@@ -137,6 +174,10 @@ pub struct Snapshot {
     pub work_object: Isometry3<f64>,
     /// `currentSpeed.v_tcp`, `v_ori`.
     pub speed: (f32, f32),
+    /// Instructions in the motion ring, the one being run included.
+    pub queued: usize,
+    /// The emulated digital inputs of code 93's table, by name.
+    pub inputs: BTreeMap<String, bool>,
     /// Requests answered.
     pub replies: u64,
     /// Clients dropped (close, run-time error).
@@ -158,6 +199,14 @@ pub struct Controller {
     tool: Isometry3<f64>,
     work_object: Isometry3<f64>,
     speed: (f32, f32),
+    v_reax: f32,
+    laser_conf: f32,
+    ring: Ring,
+    running: Option<Running>,
+    /// When the motion task finished its last instruction (or the built-in path ended).
+    idle_since: Instant,
+    /// Where the ring's last move left the TCP (workpiece frame).
+    ring_tcp: Option<Isometry3<f64>>,
     phase: Phase,
     started: Option<Instant>,
     stopped_at_t: f64,
@@ -203,6 +252,12 @@ impl Controller {
             digital,
             work_object,
             speed: (0.0, 0.0),
+            v_reax: 0.0,
+            laser_conf: 0.0,
+            ring: Ring::default(),
+            running: None,
+            idle_since: now,
+            ring_tcp: None,
             phase: Phase::Waiting,
             started: None,
             stopped_at_t: 0.0,
@@ -214,6 +269,7 @@ impl Controller {
                 tcp_in_workpiece,
                 laser_on: false,
                 laser_power: 0.0,
+                streaming: false,
             },
             replies: 0,
             drops: 0,
@@ -262,13 +318,23 @@ impl Controller {
         if self.phase == Phase::Running && self.path_time(now) >= self.path.duration() {
             self.phase = Phase::Done;
             self.set_laser(0.0, false);
+            self.idle_since = now;
             self.changes += 1;
         }
         let moved = self.phase == Phase::Running || self.last.phase == Phase::Running;
+        let ring = self.run_ring(now);
         let mut joints = self.last.joints;
         let mut tcp_in_workpiece = self.last.tcp_in_workpiece;
-        if moved {
-            let target = self.path.pose_at(self.path_time(now));
+        let target = if moved {
+            Some(self.path.pose_at(self.path_time(now)))
+        } else {
+            ring.tcp
+        };
+        if let Some(axes) = ring.axes {
+            self.axes = axes;
+            tcp_in_workpiece = self.cell.tcp_in_workpiece(&joints, &self.axes);
+        }
+        if let Some(target) = target {
             // The one IK call of the motion: seeded by the previous joints, so the arm
             // follows one branch smoothly. The path was checked reachable at start.
             match self.cell.inverse(&target, &self.axes, &joints) {
@@ -287,8 +353,249 @@ impl Controller {
             tcp_in_workpiece,
             laser_on: self.digital_output(&self.io_config.laser_on),
             laser_power: self.laser_power_fraction(),
+            streaming: matches!(
+                self.running,
+                Some(Running::Move { .. } | Running::Axis { .. })
+            ),
         };
         self.last
+    }
+
+    /// The motion task: runs the ring's instructions in order up to `now`, each starting when
+    /// the one before ended. It waits while the built-in path has the robot.
+    fn run_ring(&mut self, now: Instant) -> RingMotion {
+        let mut motion = RingMotion::default();
+        loop {
+            let running = match self.running {
+                Some(r) => r,
+                None => {
+                    if self.phase == Phase::Running {
+                        return motion;
+                    }
+                    let Some(slot) = self.ring.front().copied() else {
+                        return motion;
+                    };
+                    let r = self.begin(&slot, self.idle_since.max(slot.queued_at));
+                    self.running = Some(r);
+                    self.changes += 1;
+                    r
+                }
+            };
+            let end = match running {
+                Running::Move {
+                    from,
+                    to,
+                    start,
+                    seconds,
+                } => {
+                    let end = start + std::time::Duration::from_secs_f64(seconds);
+                    if now < end {
+                        let f = now.saturating_duration_since(start).as_secs_f64() / seconds;
+                        motion.tcp = Some(from.try_lerp_slerp(&to, f, 1e-9).unwrap_or(to));
+                        return motion;
+                    }
+                    motion.tcp = Some(to);
+                    self.ring_tcp = Some(to);
+                    end
+                }
+                Running::Axis {
+                    from,
+                    to,
+                    start,
+                    seconds,
+                } => {
+                    let end = start + std::time::Duration::from_secs_f64(seconds);
+                    if now < end {
+                        let f = now.saturating_duration_since(start).as_secs_f64() / seconds;
+                        motion.axes = Some(PositionerAxes {
+                            tilt: from.tilt + (to.tilt - from.tilt) * f,
+                            turn: from.turn + (to.turn - from.turn) * f,
+                        });
+                        return motion;
+                    }
+                    motion.axes = Some(to);
+                    end
+                }
+                Running::Wait { until } => {
+                    if now < until {
+                        return motion;
+                    }
+                    until
+                }
+                Running::WaitInput { index, on } => {
+                    if self.digital_input(DIGITAL_INPUTS[index]) != on {
+                        return motion;
+                    }
+                    now
+                }
+                Running::Done { at } => at,
+            };
+            self.running = None;
+            self.ring.pop();
+            self.idle_since = end;
+            self.changes += 1;
+        }
+    }
+
+    /// Starts one instruction of the ring at `start`.
+    fn begin(&mut self, slot: &Slot, start: Instant) -> Running {
+        let done = Running::Done { at: start };
+        match slot.instruction {
+            Queued::MoveL(target) | Queued::MoveJ(target) | Queued::TriggL { target, .. } => {
+                if let Queued::TriggL { on, .. } = slot.instruction {
+                    // laserON / laserOFF: TriggIO at distance 0, the trigger output of the
+                    // configured laser (SetRofin / SetTrumpf).
+                    let output = if self.laser_conf == 0.0 {
+                        layerguard_abb::io::LASER_TRIGGER
+                    } else {
+                        layerguard_abb::io::LASER_START
+                    };
+                    self.digital.insert(output.into(), on);
+                }
+                let Some(target) = target.to_isometry() else {
+                    tracing::warn!("A move to a zero quaternion is a motion error: skipped.");
+                    return done;
+                };
+                if slot.v_tcp <= 0.0 {
+                    tracing::warn!("A move at speed 0 is a motion error: skipped.");
+                    return done;
+                }
+                let from = self.ring_tcp.unwrap_or(self.last.tcp_in_workpiece);
+                let to = self.tcp_of_target(&target);
+                let mm = (to.translation.vector - from.translation.vector).norm();
+                let deg = from.rotation.angle_to(&to.rotation).to_degrees();
+                let mut seconds = mm / f64::from(slot.v_tcp);
+                if slot.v_ori > 0.0 {
+                    seconds = seconds.max(deg / f64::from(slot.v_ori));
+                }
+                if seconds <= 0.0 {
+                    self.ring_tcp = Some(to);
+                    return done;
+                }
+                Running::Move {
+                    from,
+                    to,
+                    start,
+                    seconds,
+                }
+            }
+            Queued::ExternalAxis {
+                axis,
+                position,
+                speed,
+            } => {
+                let mut to = self.axes;
+                let value = f64::from(position).to_radians();
+                let from_value = match axis {
+                    1.0 => std::mem::replace(&mut to.tilt, value),
+                    2.0 => std::mem::replace(&mut to.turn, value),
+                    // The module queues the slot without a type: it runs what the slot held.
+                    _ => return done,
+                };
+                let speed = f64::from(speed).to_radians();
+                if speed <= 0.0 {
+                    tracing::warn!("An external axis move at speed 0 is a motion error: skipped.");
+                    return done;
+                }
+                Running::Axis {
+                    from: self.axes,
+                    to,
+                    start,
+                    seconds: (value - from_value).abs() / speed,
+                }
+            }
+            Queued::WaitTime(seconds) => Running::Wait {
+                until: start + std::time::Duration::from_secs_f64(f64::from(seconds).max(0.0)),
+            },
+            Queued::WaitInput { index, on } => Running::WaitInput {
+                index: index as usize,
+                on,
+            },
+            Queued::GroupOutput { index, value } => {
+                if let Some(name) = table_entry(&self.io_config.group_outputs, index) {
+                    self.group.insert(name, f64::from(value));
+                }
+                done
+            }
+            Queued::AnalogOutput { index, value } => {
+                if let Some(name) = table_entry(&self.io_config.analog_outputs, index) {
+                    self.analog.insert(name, f64::from(value));
+                }
+                done
+            }
+            Queued::DigitalOutput { index, on } => {
+                if let Some(name) = table_entry(&self.io_config.digital_outputs, index) {
+                    self.digital.insert(name, on);
+                }
+                done
+            }
+        }
+    }
+
+    /// A target of the current tool in the current work object as the cell's TCP in the
+    /// workpiece frame, where the path and the inverse kinematics work.
+    fn tcp_of_target(&self, target: &Isometry3<f64>) -> Isometry3<f64> {
+        let flange = self.work_object * target * self.tool.inverse();
+        self.cell.workpiece_in_world(&self.axes).inverse() * flange * self.cell.tool
+    }
+
+    /// The emulated laser source's answer on the inputs a job can wait for: it follows the
+    /// outputs that command it, is ready and reports no error.
+    fn digital_input(&self, name: &str) -> bool {
+        match name {
+            "Di_FL_EstadBy" => self.digital_output("Do_FL_StandByEnc"),
+            "TdiExtActiv" => self.digital_output("TdoExtActiv"),
+            "TdiLaserOn" => self.digital_output("TdoLaserOn"),
+            "TdiLaserAsig" => self.digital_output("TdoActLaser"),
+            "TdiLaserReady" => true,
+            _ => false,
+        }
+    }
+
+    /// Queues a job instruction: `BUFFER_FULL` when the ring is full (before any check, as
+    /// the module), refused (`ok` 0, `BUFFER_OK`) when an output or input index is not in its
+    /// table.
+    fn queue(&mut self, q: Queued, now: Instant) -> (bool, &'static str) {
+        if self.ring.is_full() {
+            return (true, "BUFFER_FULL");
+        }
+        let valid = match q {
+            Queued::WaitInput { index, .. } => {
+                index.fract() == 0.0 && (0.0..DIGITAL_INPUTS.len() as f32).contains(&index)
+            }
+            Queued::GroupOutput { index, .. } => {
+                table_entry(&self.io_config.group_outputs, index).is_some()
+            }
+            Queued::AnalogOutput { index, .. } => {
+                table_entry(&self.io_config.analog_outputs, index).is_some()
+            }
+            Queued::DigitalOutput { index, .. } => {
+                table_entry(&self.io_config.digital_outputs, index).is_some()
+            }
+            _ => true,
+        };
+        if !valid {
+            return (false, "BUFFER_OK");
+        }
+        let instruction = match q {
+            // `IF params{2} > 31 params{2} := 31` for GO_FL_Programa.
+            Queued::GroupOutput { index, value } if index == 0.0 => Queued::GroupOutput {
+                index,
+                value: value.min(31.0),
+            },
+            q => q,
+        };
+        if let Queued::ExternalAxis { speed, .. } = instruction {
+            self.v_reax = speed;
+        }
+        self.ring.push(Slot {
+            instruction,
+            v_tcp: self.speed.0,
+            v_ori: self.speed.1,
+            v_reax: self.v_reax,
+            queued_at: now,
+        });
+        (true, "BUFFER_OK")
     }
 
     fn digital_output(&self, name: &str) -> bool {
@@ -336,6 +643,12 @@ impl Controller {
             self.phase = Phase::Cancelled;
             self.last.phase = Phase::Cancelled;
         }
+        // `n_cartesian_command := n_cartesian_motion`, and the handler aborts the move.
+        self.ring.clear();
+        self.running = None;
+        self.ring_tcp = None;
+        self.idle_since = at;
+        self.last.streaming = false;
         for name in CANCEL_TRAP_RESETS {
             self.digital.insert(name.into(), false);
         }
@@ -371,7 +684,8 @@ impl Controller {
         let mut ok = true;
         let mut extra = String::new();
         match Command::from_message(&message) {
-            Command::Ping | Command::ConfigureLaser(_) | Command::ConfigureFeeder(_) => {}
+            Command::Ping | Command::ConfigureFeeder(_) => {}
+            Command::ConfigureLaser(conf) => self.laser_conf = conf,
             Command::SetZone { .. } => {}
             Command::GetCartesian => extra = cartesian_extra(&self.cartesian(now)),
             Command::GetJoints => {
@@ -389,7 +703,25 @@ impl Controller {
                     "A zero quaternion for the work object was stored as is, and ignored."
                 ),
             },
-            Command::SetSpeed { tcp, ori, .. } => self.speed = (tcp, ori),
+            Command::SetSpeed { tcp, ori, external } => {
+                self.speed = (tcp, ori);
+                if let Some((_, reax)) = external {
+                    self.v_reax = reax;
+                }
+            }
+            Command::Queue(q) => {
+                let (queued, reply) = self.queue(q, now);
+                ok = queued;
+                extra = reply.into();
+            }
+            // A full ring refuses the forced outputs too: `BUFFER_FULL`, nothing set.
+            Command::ForceGroupOutput { .. }
+            | Command::ForceAnalogOutput { .. }
+            | Command::ForceDigitalOutput { .. }
+                if self.ring.is_full() =>
+            {
+                extra = "BUFFER_FULL".into();
+            }
             Command::ForceGroupOutput { index, value } => {
                 extra = "BUFFER_OK".into();
                 match table_entry(&self.io_config.group_outputs, index) {
@@ -400,7 +732,6 @@ impl Controller {
                 }
             }
             Command::ForceAnalogOutput { index, value } => {
-                // The buffer check comes first and the emulator's buffer is always empty.
                 extra = "BUFFER_OK".into();
                 match table_entry(&self.io_config.analog_outputs, index) {
                     Some(name) => {
@@ -431,7 +762,7 @@ impl Controller {
                 self.digital.insert("doGTV_Stop".into(), true);
             }
             Command::ResetWire => self.set_all(&RESET_WIRE, false),
-            Command::Unmodelled | Command::Bad => ok = false,
+            Command::Bad => ok = false,
         }
         self.replies += 1;
         self.changes += 1;
@@ -464,6 +795,11 @@ impl Controller {
             tool: self.tool,
             work_object: self.work_object,
             speed: self.speed,
+            queued: self.ring.len(),
+            inputs: DIGITAL_INPUTS
+                .iter()
+                .map(|n| ((*n).to_string(), self.digital_input(n)))
+                .collect(),
             replies: self.replies,
             drops: self.drops,
         }
@@ -546,8 +882,8 @@ mod tests {
         assert_eq!(reply(&mut c, "85 1 #", t0), "85 0 ");
         assert_eq!(reply(&mut c, "8 25 50 50 100 #", t0), "8 1 ");
         assert_eq!(reply(&mut c, "100 #", t0), "100 1 ");
-        // A move: the module would buffer it; the emulator refuses what it does not model.
-        assert_eq!(reply(&mut c, "1 0 0 0 1 0 0 0 #", t0), "1 0 ");
+        // A move goes into the ring.
+        assert_eq!(reply(&mut c, "1 0 0 0 1 0 0 0 #", t0), "1 1 BUFFER_OK");
         // Corrupt: the previous code, refused.
         assert_eq!(reply(&mut c, "garbage", t0), "1 0 ");
         let s = c.snapshot();
@@ -557,6 +893,221 @@ mod tests {
         assert_eq!(s.speed, (25.0, 50.0));
         assert_eq!(c.handle(b"99 #", t0), Action::Drop);
         assert_eq!(c.handle(b"0 1 2 3 4 5 6 7 8 9 10 11 #", t0), Action::Drop);
+    }
+
+    /// Every code of `SERVER_command.mod`'s `TEST instructionCode`, with the reply the module
+    /// sends: the good form, a wrong parameter count, the bad-index replies, and with the ring
+    /// full.
+    #[test]
+    fn every_code_answers_as_the_module_does() {
+        let t0 = Instant::now();
+        let mut c = controller(t0);
+        let table = [
+            ("0 #", "0 1 "),
+            ("0 1 #", "0 0 "),
+            ("1 0 0 0 1 0 0 0 #", "1 1 BUFFER_OK"),
+            ("1 0 0 0 1 0 0 #", "1 0 "),
+            ("3 1 #", "3 0 "),
+            ("4 1 #", "4 0 "),
+            ("6 0 0 100 1 0 0 0 #", "6 1 "),
+            ("6 0 0 #", "6 0 "),
+            ("7 0 0 0 1 0 0 0 #", "7 1 "),
+            ("7 0 #", "7 0 "),
+            ("8 25 100 0 0 #", "8 1 "),
+            ("8 25 100 #", "8 1 "),
+            ("8 25 #", "8 0 "),
+            ("9 0 1 1 1 #", "9 1 "),
+            ("9 0 1 #", "9 0 "),
+            ("10 0 0 0 1 0 0 0 #", "10 1 BUFFER_OK"),
+            ("10 0 0 0 #", "10 0 "),
+            ("11 0 0 0 1 0 0 0 1 #", "11 1 BUFFER_OK"),
+            ("11 0 0 0 1 0 0 0 #", "11 0 "),
+            ("12 1 10 5 #", "12 1 BUFFER_OK"),
+            ("12 1 #", "12 0 "),
+            ("93 3 1 #", "93 1 BUFFER_OK"),
+            ("93 6 1 #", "93 0 BUFFER_OK"),
+            ("93 3 #", "93 0 "),
+            ("94 0.1 #", "94 1 BUFFER_OK"),
+            ("94 #", "94 0 "),
+            ("85 1 0 #", "85 1 BUFFER_OK"),
+            ("85 4 0 #", "85 0 BUFFER_OK"),
+            ("85 1 #", "85 0 "),
+            ("95 0 40 #", "95 1 BUFFER_OK"),
+            ("95 4 1 #", "95 0 BUFFER_OK"),
+            ("95 1 #", "95 0 "),
+            ("86 1 0 #", "86 1 BUFFER_OK"),
+            ("86 2 0 #", "86 0 BUFFER_OK"),
+            ("96 1 2.5 #", "96 1 BUFFER_OK"),
+            ("96 2 1 #", "96 0 BUFFER_OK"),
+            ("96 1 #", "96 0 "),
+            ("87 6 1 #", "87 1 BUFFER_OK"),
+            ("87 19 1 #", "87 0 BUFFER_OK"),
+            ("97 6 1 #", "97 1 BUFFER_OK"),
+            ("97 19 1 #", "97 0 BUFFER_OK"),
+            ("97 6 #", "97 0 "),
+            ("98 1 #", "98 0 "),
+            ("100 1 #", "100 0 "),
+            ("101 #", "101 1 "),
+            ("101 1 #", "101 0 "),
+            ("102 #", "102 1 "),
+            ("103 #", "103 1 "),
+            ("110 1 #", "110 1 "),
+            ("110 #", "110 0 "),
+            ("5 #", "5 0 "),
+            ("200 #", "200 0 "),
+        ];
+        for (sent, expected) in table {
+            assert_eq!(reply(&mut c, sent, t0), expected, "{sent}");
+        }
+        assert_eq!(
+            reply(&mut c, "98 #", t0),
+            format!("98 1 {ROBOT_INFO}"),
+            "robot info"
+        );
+        // 95 index 0 is clamped to 31 when the motion task reaches it; the ring holds what
+        // was queued above: 1, 10, 11, 12, 93, 94, 95, 96, 97.
+        assert_eq!(c.snapshot().queued, 9);
+        assert_eq!(reply(&mut c, "100 #", t0), "100 1 ");
+        assert_eq!(c.snapshot().queued, 0);
+        // With the ring full, every queued instruction and every forced output answers
+        // BUFFER_FULL (whatever its index) and does nothing; the rest answer as before.
+        assert_eq!(reply(&mut c, "85 1 4000 #", t0), "85 1 BUFFER_OK");
+        for _ in 0..crate::ring::SLOTS {
+            assert_eq!(reply(&mut c, "94 10 #", t0), "94 1 BUFFER_OK");
+        }
+        for (sent, expected) in [
+            ("1 0 0 0 1 0 0 0 #", "1 1 BUFFER_FULL"),
+            ("10 0 0 0 1 0 0 0 #", "10 1 BUFFER_FULL"),
+            ("11 0 0 0 1 0 0 0 0 #", "11 1 BUFFER_FULL"),
+            ("12 2 10 5 #", "12 1 BUFFER_FULL"),
+            ("93 9 1 #", "93 1 BUFFER_FULL"),
+            ("94 1 #", "94 1 BUFFER_FULL"),
+            ("95 9 1 #", "95 1 BUFFER_FULL"),
+            ("96 0 1 #", "96 1 BUFFER_FULL"),
+            ("97 14 0 #", "97 1 BUFFER_FULL"),
+            ("85 1 0 #", "85 1 BUFFER_FULL"),
+            ("85 9 0 #", "85 1 BUFFER_FULL"),
+            ("86 0 0 #", "86 1 BUFFER_FULL"),
+            ("87 14 0 #", "87 1 BUFFER_FULL"),
+            ("0 #", "0 1 "),
+            ("101 #", "101 1 "),
+        ] {
+            assert_eq!(reply(&mut c, sent, t0), expected, "{sent}");
+        }
+        assert_eq!(
+            c.snapshot().group["GO_FL_PotenciaLaser1"],
+            4000.0,
+            "a refused 85 1 0 set nothing"
+        );
+        assert_eq!(c.snapshot().queued, crate::ring::SLOTS);
+        assert_eq!(reply(&mut c, "100 #", t0), "100 1 ");
+        assert_eq!(reply(&mut c, "87 14 0 #", t0), "87 1 BUFFER_OK");
+    }
+
+    /// A streamed job: moves at the set speed, the beam switched by TriggL, queued outputs
+    /// when reached, waits; the ring drains as the motion task runs it.
+    #[test]
+    fn the_motion_task_runs_the_ring_in_order_at_the_set_speed() {
+        let t0 = Instant::now();
+        let mut c = controller(t0);
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let start = c.sample(t0).tcp_in_workpiece;
+        // Targets in the workpiece frame: the default tool and work object.
+        let p = start.translation.vector;
+        let q = start.rotation.quaternion();
+        let target = |dx: f64| {
+            format!(
+                "{:.3} {:.3} {:.3} {:.6} {:.6} {:.6} {:.6}",
+                p.x + dx,
+                p.y,
+                p.z,
+                q.w,
+                q.i,
+                q.j,
+                q.k
+            )
+        };
+        for line in [
+            "8 20 100 0 0 #".to_string(),
+            "85 1 10355 #".into(),
+            "87 14 1 #".into(),
+            format!("11 {} 1 #", target(10.0)),
+            format!("1 {} #", target(20.0)),
+            "95 1 0 #".into(),
+            format!("11 {} 0 #", target(20.0)),
+            "94 0.5 #".into(),
+            "97 14 0 #".into(),
+        ] {
+            let answer = reply(&mut c, &line, t0);
+            assert!(
+                answer.starts_with(&format!("{} 1 ", &line[..line.find(' ').unwrap()])),
+                "{line}: {answer}"
+            );
+            assert!(!answer.contains("FULL"), "{line}");
+        }
+        assert_eq!(c.snapshot().queued, 6);
+        // 10 mm at 20 mm/s: half way at 250 ms, beam triggered.
+        let s = c.sample(at(250));
+        assert!(s.moving() && s.streaming);
+        assert!((s.tcp_in_workpiece.translation.x - (p.x + 5.0)).abs() < 0.01);
+        assert!(c.snapshot().digital["Do_FL_RayoLaserEnc"]);
+        // Second move ends at 1000 ms; the queued power 0 runs then, the beam off move is
+        // no move at all, then the 0.5 s wait, then TdoLaserOn off.
+        let s = c.sample(at(900));
+        assert!((s.tcp_in_workpiece.translation.x - (p.x + 18.0)).abs() < 0.01);
+        assert_eq!(c.snapshot().group["GO_FL_PotenciaLaser1"], 10355.0);
+        let s = c.sample(at(1200));
+        assert!(!s.streaming && !s.moving());
+        let io = c.snapshot();
+        assert_eq!(io.group["GO_FL_PotenciaLaser1"], 0.0);
+        assert!(!io.digital["Do_FL_RayoLaserEnc"]);
+        assert!(io.digital["TdoLaserOn"], "the wait has not ended");
+        assert_eq!(io.queued, 2);
+        c.sample(at(1600));
+        let io = c.snapshot();
+        assert!(!io.digital["TdoLaserOn"]);
+        assert_eq!(io.queued, 0);
+        assert!((io.sample.tcp_in_workpiece.translation.x - (p.x + 20.0)).abs() < 1e-3);
+    }
+
+    #[test]
+    fn cancel_empties_the_ring_and_stops_a_streamed_move_where_it_is() {
+        let t0 = Instant::now();
+        let mut c = controller(t0);
+        let start = c.sample(t0).tcp_in_workpiece;
+        let p = start.translation.vector;
+        let q = start.rotation.quaternion();
+        reply(&mut c, "8 10 100 0 0 #", t0);
+        for k in 1..=60 {
+            let line = format!(
+                "1 {:.3} {:.3} {:.3} {:.6} {:.6} {:.6} {:.6} #",
+                p.x + k as f64,
+                p.y,
+                p.z,
+                q.w,
+                q.i,
+                q.j,
+                q.k
+            );
+            let expected = if k <= crate::ring::SLOTS {
+                "1 1 BUFFER_OK"
+            } else {
+                "1 1 BUFFER_FULL"
+            };
+            assert_eq!(reply(&mut c, &line, t0), expected);
+        }
+        let t1 = t0 + Duration::from_millis(2050);
+        let before = c.sample(t1);
+        assert!(before.streaming);
+        // 1 mm at 10 mm/s each: 20 done, the 21st under way.
+        assert_eq!(c.snapshot().queued, crate::ring::SLOTS - 20);
+        assert_eq!(reply(&mut c, "100 #", t1), "100 1 ");
+        let later = c.sample(t1 + Duration::from_secs(3));
+        assert!(!later.moving());
+        assert_eq!(later.tcp_in_workpiece, before.tcp_in_workpiece);
+        assert_eq!(c.snapshot().queued, 0);
+        // The ring takes instructions again after a cancel, as the module does.
+        assert_eq!(reply(&mut c, "94 0 #", t1), "94 1 BUFFER_OK");
     }
 
     #[test]

@@ -100,6 +100,7 @@
 pub mod config;
 pub mod controller;
 pub mod path;
+pub mod ring;
 pub mod server;
 
 pub use config::{Config, ConfigError, JobStart};

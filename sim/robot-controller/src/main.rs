@@ -28,6 +28,13 @@ struct Args {
     /// Sim link port.
     #[arg(long)]
     sim_link_port: Option<u16>,
+    /// Also serve a planner's command server on this port (0 picks a free one), for
+    /// `layerguard job send` beside robot-io.
+    #[arg(long)]
+    planner_port: Option<u16>,
+    /// Hold the built-in print (`job.start = "hold"`): the robot prints what is streamed.
+    #[arg(long)]
+    streamed: bool,
     /// Scene file whose part and path the robot prints, instead of the config's `job.scene`.
     #[arg(long)]
     scene: Option<PathBuf>,
@@ -73,19 +80,31 @@ async fn main() -> anyhow::Result<()> {
     if let Some(scene) = args.scene {
         config.job.scene = Some(scene);
     }
+    if let Some(port) = args.planner_port {
+        let mut addr = config.command.planner_bind.unwrap_or(config.command.bind);
+        apply(&mut addr, args.bind, Some(port));
+        config.command.planner_bind = Some(addr);
+    }
+    if args.streamed {
+        config.job.start = layerguard_sim_robot::config::JobStart::Hold;
+    }
     config.check()?;
 
     let emulator = Emulator::start(config)
         .await
         .context("the robot emulator cannot start")?;
     let mut out = std::io::stdout().lock();
-    writeln!(
+    write!(
         out,
         "layerguard-robot-emulator listening: command={} logger={} sim_link={}",
         emulator.command_addr(),
         emulator.logger_addr(),
         emulator.sim_link_addr()
     )?;
+    match emulator.planner_addr() {
+        Some(addr) => writeln!(out, " planner={addr}")?,
+        None => writeln!(out)?,
+    }
     out.flush()?;
     drop(out);
 

@@ -86,6 +86,7 @@ impl Shared {
 /// A running emulator.
 pub struct Emulator {
     command_addr: SocketAddr,
+    planner_addr: Option<SocketAddr>,
     logger_addr: SocketAddr,
     sim_link_addr: SocketAddr,
     shared: Arc<Shared>,
@@ -127,6 +128,11 @@ impl Emulator {
         let path = tool_path(config.job.scene.as_deref())?;
         let controller = Controller::new(&config, path, std::time::Instant::now())?;
         let (command, command_addr) = bind("command server", config.command.bind).await?;
+        let planner = match config.command.planner_bind {
+            Some(addr) => Some(bind("planner's command server", addr).await?),
+            None => None,
+        };
+        let planner_addr = planner.as_ref().map(|(_, a)| *a);
         let (logger, logger_addr) = reserve("logger", config.logger.bind)?;
         let logger = if config.logger.start_delay_ms == 0 {
             let listen_error = |source| StartError::Bind {
@@ -148,7 +154,7 @@ impl Emulator {
         let (stop, _) = watch::channel(false);
         let (lines, _) = broadcast::channel(4096);
         let period = Duration::from_micros(config.sim_link.period_us);
-        let tasks = vec![
+        let mut tasks = vec![
             tokio::spawn(command_server(
                 command,
                 command_addr,
@@ -182,11 +188,22 @@ impl Emulator {
                 stop.subscribe(),
             )),
         ];
+        if let Some((listener, addr)) = planner {
+            tasks.push(tokio::spawn(command_server(
+                listener,
+                addr,
+                config.command.clone(),
+                shared.clone(),
+                stop.subscribe(),
+            )));
+            info!("The planner's command server listens on {addr}.");
+        }
         info!(
             "The robot emulator listens: command {command_addr}, logger {logger_addr}, sim link {sim_link_addr}."
         );
         Ok(Emulator {
             command_addr,
+            planner_addr,
             logger_addr,
             sim_link_addr,
             shared,
@@ -198,6 +215,11 @@ impl Emulator {
     /// The command server's address.
     pub fn command_addr(&self) -> SocketAddr {
         self.command_addr
+    }
+
+    /// The planner's command server's address, when configured.
+    pub fn planner_addr(&self) -> Option<SocketAddr> {
+        self.planner_addr
     }
 
     /// The logger's address.

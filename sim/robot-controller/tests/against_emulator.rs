@@ -205,7 +205,7 @@ async fn refused_requests_are_typed_and_keep_the_connection() {
     let mut raw = connect(emulator.command_addr()).await;
     assert_eq!(raw_exchange(&mut raw, b"0 1 #").await.unwrap(), b"0 0 ");
     assert_eq!(
-        raw_exchange(&mut raw, b"1 0 0 0 1 0 0 0 #").await.unwrap(),
+        raw_exchange(&mut raw, b"1 0 0 0 1 0 0 #").await.unwrap(),
         b"1 0 "
     );
     assert_eq!(
