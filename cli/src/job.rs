@@ -1,6 +1,7 @@
 //! `layerguard job`: print jobs for an OpenLMD controller.
 //!
-//! - `job send FILE --controller HOST:PORT` streams a job to the command server the way a
+//! - `job send FILE --controller HOST:PORT` (or `--raster SCENE`, the layer `job raster`
+//!   prints) streams a job to the command server the way a
 //!   planner does: one request at a time, each sent when the previous one was answered.
 //!   An instruction answered `BUFFER_FULL` (the 48-slot motion ring is full) is sent again
 //!   after `--retry-ms`, so the ring stays full without being overrun and no instruction is
@@ -14,7 +15,7 @@
 //!
 //! The file formats are `layerguard_abb::job`'s.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -22,7 +23,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use layerguard_abb::client::ClientOptions;
-use layerguard_abb::{ClientError, CommandClient, ReplyError, parse_job};
+use layerguard_abb::{ClientError, CommandClient, Job, ReplyError, parse_job};
 use layerguard_runtime::config::ZenohMode;
 use layerguard_runtime::{ZenohConfig, open_session};
 use layerguard_wire::Cell;
@@ -46,7 +47,14 @@ enum JobCommand {
 #[derive(clap::Args)]
 pub struct SendArgs {
     /// The job: OpenLMD command lines (`<code> <params> #`) or a CSV of poses.
-    file: PathBuf,
+    #[arg(required_unless_present = "raster", conflicts_with = "raster")]
+    file: Option<PathBuf>,
+    /// Instead of a file, the built-in raster over this scene's part (`job raster`).
+    #[arg(long, value_name = "SCENE")]
+    raster: Option<PathBuf>,
+    /// The laser power of `--raster`, as the group output's value.
+    #[arg(long, value_name = "VALUE", default_value_t = 10355)]
+    power: u32,
     /// The command server, `host:port`.
     #[arg(long, value_name = "HOST:PORT", default_value = "127.0.0.1:5000")]
     controller: String,
@@ -86,9 +94,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
 }
 
+fn raster_job(scene: Option<&Path>, power: u32) -> anyhow::Result<Job> {
+    let path = layerguard_sim_robot::path::tool_path(scene)?;
+    Ok(layerguard_sim_robot::path::job_of_path(&path, power)?)
+}
+
 fn raster(args: RasterArgs) -> anyhow::Result<ExitCode> {
-    let path = layerguard_sim_robot::path::tool_path(args.scene.as_deref())?;
-    let job = layerguard_sim_robot::path::job_of_path(&path, args.power)?;
+    let job = raster_job(args.scene.as_deref(), args.power)?;
     crate::print_stdout(&job.to_string())?;
     Ok(ExitCode::SUCCESS)
 }
@@ -103,14 +115,25 @@ struct Streamed {
 
 fn send(args: SendArgs) -> anyhow::Result<ExitCode> {
     layerguard_runtime::service::init_tracing();
-    let text = std::fs::read_to_string(&args.file)
-        .with_context(|| format!("cannot read {}", args.file.display()))?;
-    let job = parse_job(&text).with_context(|| format!("{}", args.file.display()))?;
+    let (job, source) = match (&args.file, &args.raster) {
+        (Some(file), _) => {
+            let text = std::fs::read_to_string(file)
+                .with_context(|| format!("cannot read {}", file.display()))?;
+            let job = parse_job(&text).with_context(|| format!("{}", file.display()))?;
+            (job, file.display().to_string())
+        }
+        (None, scene) => (
+            raster_job(scene.as_deref(), args.power)?,
+            "the raster".to_string(),
+        ),
+    };
     if args.dry_run {
         crate::print_stdout(&job.to_string())?;
         return Ok(ExitCode::SUCCESS);
     }
-    let rt = tokio::runtime::Builder::new_current_thread()
+    // Zenoh needs the multi-thread scheduler.
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
         .enable_all()
         .build()?;
     rt.block_on(async move {
@@ -139,7 +162,7 @@ fn send(args: SendArgs) -> anyhow::Result<ExitCode> {
                     }
                     Err(e) => {
                         return Err(anyhow::Error::new(e)
-                            .context(format!("line {line} of {}", args.file.display())));
+                            .context(format!("line {line} of {source}")));
                     }
                 }
             }

@@ -7,7 +7,8 @@ use std::time::Duration;
 use layerguard_tests::{Proc, bin, wait_until, workspace_root};
 use serde_json::Value;
 
-fn demo(scene: &str) -> anyhow::Result<(Value, String)> {
+/// The demo's JSON summary, its output, and the planner's log.
+fn demo(scene: &str) -> anyhow::Result<(Value, String, String)> {
     let dir = tempfile::tempdir()?;
     let out = dir.path().join("out");
     let root = workspace_root();
@@ -42,17 +43,18 @@ fn demo(scene: &str) -> anyhow::Result<(Value, String)> {
         Duration::from_secs(10),
         "the cell's ports to be free",
         || {
-            [7447u16, 5000, 5001, 5999, 7401, 9101, 9106]
+            [7447u16, 5000, 5001, 5002, 5999, 7401, 9101, 9106]
                 .iter()
                 .all(|p| std::net::TcpStream::connect(("127.0.0.1", *p)).is_err())
         },
     )?;
-    Ok((v, text))
+    let planner = std::fs::read_to_string(out.join("logs/planner.log")).unwrap_or_default();
+    Ok((v, text, planner))
 }
 
 #[test]
 fn a_bulge_pauses_the_robot_after_it_was_scanned() -> anyhow::Result<()> {
-    let (v, text) = demo("deploy/sim/bulge.toml")?;
+    let (v, text, planner) = demo("deploy/sim/bulge.toml")?;
     assert_eq!(v["outcome"], "paused_after_defect", "{text}");
     let truth = &v["ground_truth"][0];
     let first_cover = truth["first_covered_ns"]
@@ -99,17 +101,32 @@ fn a_bulge_pauses_the_robot_after_it_was_scanned() -> anyhow::Result<()> {
     assert_eq!(emu["moving"], false, "{text}");
     assert_eq!(emu["laser_on"], false, "{text}");
     assert_eq!(emu["laser_power"].as_f64(), Some(0.0), "{text}");
-    // By name, from the IO table (the stock OpenLMD outputs the pause must clear).
-    for name in ["GO_FL_PotenciaLaser1", "TdoLaserOn", "TdoPStartStat"] {
+    // By name, from the IO table (the stock OpenLMD outputs the pause must clear), and the
+    // streamed job's motion ring emptied.
+    for name in [
+        "GO_FL_PotenciaLaser1",
+        "TdoLaserOn",
+        "TdoPStartStat",
+        "ring",
+    ] {
         assert_eq!(emu["outputs"][name].as_f64(), Some(0.0), "{name}: {text}");
     }
+    // The layer was printed by a streamed job, so the pause met the ring in use.
+    assert!(
+        planner.contains("job stopped by the cell"),
+        "planner: {planner}"
+    );
     assert!(v["profiles"].as_u64().unwrap_or(0) > 500, "{text}");
     Ok(())
 }
 
 #[test]
 fn the_same_scene_without_the_bulge_ends_with_no_pause() -> anyhow::Result<()> {
-    let (v, text) = demo("deploy/sim/clean.toml")?;
+    let (v, text, planner) = demo("deploy/sim/clean.toml")?;
+    assert!(
+        planner.contains("job sent"),
+        "the planner streamed the whole layer: {planner}"
+    );
     assert_eq!(v["outcome"], "completed_without_pause", "{text}");
     assert!(v["pause"].is_null(), "{text}");
     assert!(

@@ -5,9 +5,9 @@
 
 use std::io::{Read, Write};
 use std::net::TcpListener;
-use std::path::Path;
 use std::time::Duration;
 
+use layerguard_tests::robot::{RobotPorts, robot_emulator, robot_io};
 use layerguard_tests::{
     Collected, Proc, Router, bin, emulator_io, emulator_state, free_port, http_get, metric,
     wait_until,
@@ -15,50 +15,12 @@ use layerguard_tests::{
 use layerguard_wire::msg::{CommandReply, Header, Motion, RobotCommand, RobotState, SafeCommand};
 use layerguard_wire::{Cell, encode, now_ns};
 
-struct Ports {
-    command: u16,
-    logger: u16,
-    sim_link: u16,
-    metrics: u16,
-}
-
-fn ports() -> Ports {
-    Ports {
-        command: free_port(),
-        logger: free_port(),
-        sim_link: free_port(),
-        metrics: free_port(),
-    }
-}
-
-fn emulator(p: &Ports, dir: &Path) -> anyhow::Result<Proc> {
-    let args: Vec<String> = [
-        "--command-port".to_string(),
-        p.command.to_string(),
-        "--logger-port".into(),
-        p.logger.to_string(),
-        "--sim-link-port".into(),
-        p.sim_link.to_string(),
-    ]
-    .to_vec();
-    let e = Proc::start(
-        "robot-emulator",
-        &bin("layerguard-robot-emulator"),
-        &args,
-        dir,
-    )?;
-    wait_until(Duration::from_secs(20), "the emulator's sim link", || {
-        emulator_state(p.sim_link).is_ok()
-    })?;
-    Ok(e)
-}
-
 /// A router, free ports, a runtime and a client session for cell `name`: what every test
 /// here starts from.
 struct Bus {
     dir: tempfile::TempDir,
     router: Router,
-    p: Ports,
+    p: RobotPorts,
     rt: tokio::runtime::Runtime,
     session: zenoh::Session,
     cell: Cell,
@@ -75,50 +37,12 @@ impl Bus {
         Ok(Self {
             dir,
             router,
-            p: ports(),
+            p: RobotPorts::free(),
             rt,
             session,
             cell: Cell::new(name)?,
         })
     }
-}
-
-/// robot-io with `extra` appended to its config.
-fn robot_io(
-    p: &Ports,
-    router: &Router,
-    cell: &str,
-    extra: &str,
-    dir: &Path,
-) -> anyhow::Result<Proc> {
-    let cfg = dir.join("robot-io.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[controller]\ncommand_port = {}\nlogger_port = {}\nbackoff_max_ms = 500\n\n[fail_safe]\nenabled = false\n{extra}",
-            p.command, p.logger
-        ),
-    )?;
-    let args: Vec<String> = [
-        "--config",
-        &cfg.display().to_string(),
-        "--cell",
-        cell,
-        "--mode",
-        "client",
-        "--connect",
-        &router.endpoint,
-        "--metrics",
-        &format!("127.0.0.1:{}", p.metrics),
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    let r = Proc::start("robot-io", &bin("layerguard-robot-io"), &args, dir)?;
-    wait_until(Duration::from_secs(20), "robot-io's metrics", || {
-        http_get(p.metrics, "/metrics").is_ok()
-    })?;
-    Ok(r)
 }
 
 fn pause(id: u64) -> RobotCommand {
@@ -166,7 +90,7 @@ fn state_flows_and_a_pause_stops_the_robot_with_the_laser_outputs_off() -> anyho
         session,
         cell,
     } = Bus::new("rio1")?;
-    let _emu = emulator(&p, dir.path())?;
+    let _emu = robot_emulator(&p, dir.path(), &[])?;
     let states = rt.block_on(Collected::<RobotState>::on(&session, cell.robot_state()))?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let mut rio = robot_io(&p, &router, "rio1", "", dir.path())?;
@@ -240,7 +164,7 @@ fn the_emulator_killed_and_restarted_mid_stream_is_survived_without_a_bogus_pose
         session,
         cell,
     } = Bus::new("rio2")?;
-    let mut emu = emulator(&p, dir.path())?;
+    let mut emu = robot_emulator(&p, dir.path(), &[])?;
     let states = rt.block_on(Collected::<RobotState>::on(&session, cell.robot_state()))?;
     let mut rio = robot_io(&p, &router, "rio2", "", dir.path())?;
     wait_until(Duration::from_secs(30), "state samples", || {
@@ -273,7 +197,7 @@ fn the_emulator_killed_and_restarted_mid_stream_is_survived_without_a_bogus_pose
         "a pose was published with no controller"
     );
 
-    let _emu = emulator(&p, dir.path())?;
+    let _emu = robot_emulator(&p, dir.path(), &[])?;
     wait_until(
         Duration::from_secs(30),
         "samples again after the restart",
@@ -317,7 +241,7 @@ fn the_emulator_killed_and_restarted_mid_stream_is_survived_without_a_bogus_pose
 fn a_garbage_reply_is_an_error_and_never_acknowledged() -> anyhow::Result<()> {
     let dir = tempfile::tempdir()?;
     let router = Router::start(dir.path())?;
-    let p = ports();
+    let p = RobotPorts::free();
     // A "controller" whose command server answers every request with garbage.
     let listener = TcpListener::bind(("127.0.0.1", p.command))?;
     std::thread::spawn(move || {
@@ -370,7 +294,7 @@ fn a_spoofed_stop_with_the_pause_id_does_not_stand_in_for_the_pause() -> anyhow:
         session,
         cell,
     } = Bus::new("rio7")?;
-    let _emu = emulator(&p, dir.path())?;
+    let _emu = robot_emulator(&p, dir.path(), &[])?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let _rio = robot_io(&p, &router, "rio7", "", dir.path())?;
     // A peer sends a stop with the id and requester the next pause will carry ...
@@ -448,7 +372,7 @@ fn a_command_the_controller_refuses_is_not_acknowledged_and_the_other_steps_stil
         session,
         cell,
     } = Bus::new("rio4")?;
-    let _emu = emulator(&p, dir.path())?;
+    let _emu = robot_emulator(&p, dir.path(), &[])?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     // A laser-off output at an index the controller's table does not have: code 87 is
     // refused ("87 0 BUFFER_OK").
@@ -471,5 +395,100 @@ fn a_command_the_controller_refuses_is_not_acknowledged_and_the_other_steps_stil
     );
     rt.block_on(async { session.close().await })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// A planner streams a 600-move layer through `layerguard job send`, keeping the 48-slot ring
+/// full; the pause arrives mid-layer. With the ring full the stock server refuses the forced
+/// outputs (`BUFFER_FULL`), so robot-io cancels the ring first and forces them again; the job
+/// sender sees robot-io's reply on the bus and stops streaming, so nothing resumes the print.
+/// Everything is read back from the emulator's IO table.
+#[test]
+fn a_pause_during_a_streamed_job_empties_the_ring_and_leaves_the_laser_off() -> anyhow::Result<()> {
+    let Bus {
+        dir,
+        router,
+        p,
+        rt,
+        session,
+        cell,
+    } = Bus::new("rio8")?;
+    let planner = free_port();
+    let _emu = robot_emulator(
+        &p,
+        dir.path(),
+        &["--planner-port", &planner.to_string(), "--streamed"],
+    )?;
+    let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
+    let mut rio = robot_io(&p, &router, "rio8", "", dir.path())?;
+
+    let out = std::process::Command::new(bin("layerguard"))
+        .args(["job", "raster"])
+        .output()?;
+    assert!(out.status.success(), "{out:?}");
+    let job = String::from_utf8(out.stdout)?;
+    let moves = job
+        .lines()
+        .filter(|l| l.starts_with("1 ") || l.starts_with("11 "))
+        .count();
+    assert!(moves >= 200, "{moves} moves");
+    let file = dir.path().join("layer.job");
+    std::fs::write(&file, &job)?;
+    let mut send = Proc::start(
+        "job-send",
+        &bin("layerguard"),
+        &[
+            "job".to_string(),
+            "send".into(),
+            file.display().to_string(),
+            "--controller".into(),
+            format!("127.0.0.1:{planner}"),
+            "--cell".into(),
+            "rio8".into(),
+            "--connect".into(),
+            router.endpoint.clone(),
+        ],
+        dir.path(),
+    )?;
+    // The layer prints from the streamed job: beam on, ring full.
+    wait_until(
+        Duration::from_secs(30),
+        "the ring to fill and the robot to print",
+        || {
+            emulator_io(p.sim_link).is_ok_and(|io| io.get("ring") == Some(&48.0))
+                && emulator_state(p.sim_link).is_ok_and(|e| e.moving && e.laser_on)
+        },
+    )?;
+    std::thread::sleep(Duration::from_secs(2));
+    let io = emulator_io(p.sim_link)?;
+    assert!(io["ring"] >= 40.0, "the job keeps the ring full: {io:?}");
+    assert_eq!(
+        io["Do_FL_RayoLaserEnc"], 1.0,
+        "the TriggL beam is on: {io:?}"
+    );
+
+    let reply = command(&rt, &session, &cell, &replies, &pause(7))?;
+    assert!(reply.ok, "{reply:?}");
+    let status = send.wait_exit(Duration::from_secs(20))?;
+    assert_eq!(status.code(), Some(1), "job send stops at the pause");
+    // And stays stopped: nothing refills the ring.
+    std::thread::sleep(Duration::from_secs(1));
+    let io = emulator_io(p.sim_link)?;
+    for name in [
+        "GO_FL_PotenciaLaser1",
+        "TdoLaserOn",
+        "TdoPStartStat",
+        "Do_FL_RayoLaserEnc",
+        "ring",
+    ] {
+        assert_eq!(io.get(name), Some(&0.0), "{name} in the IO table: {io:?}");
+    }
+    let e = emulator_state(p.sim_link)?;
+    assert!(!e.moving && !e.laser_on && e.laser_power == 0.0, "{e:?}");
+    let log = std::fs::read_to_string(dir.path().join("job-send.log"))?;
+    assert!(log.contains("job stopped by the cell"), "{log}");
+    rt.block_on(async { session.close().await })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    assert!(rio.terminate(Duration::from_secs(20))?.success());
     Ok(())
 }

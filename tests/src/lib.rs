@@ -14,6 +14,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 
+pub mod robot;
+
 /// The directory holding the workspace binaries (`target/<profile>`), found from the test
 /// executable's own path (`target/<profile>/deps/<test>`).
 pub fn bin_dir() -> PathBuf {

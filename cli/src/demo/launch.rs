@@ -47,6 +47,10 @@ pub struct ProcessSpec {
     pub ready: Option<Ready>,
     /// Port of its `/metrics`, if it has one.
     pub metrics: Option<u16>,
+    /// It ends by itself (the planner streaming the job): its exit is logged, not a
+    /// failure of the cell.
+    #[serde(default)]
+    pub ends: bool,
 }
 
 /// A readiness check.
@@ -83,6 +87,8 @@ pub struct Running {
     pub log: PathBuf,
     /// Metrics port.
     pub metrics: Option<u16>,
+    /// It ends by itself ([`ProcessSpec::ends`]).
+    pub ends: bool,
 }
 
 /// Where a program is: next to the running `layerguard` binary (the workspace's target
@@ -135,6 +141,7 @@ pub fn start(
         child,
         log,
         metrics: spec.metrics,
+        ends: spec.ends,
     };
     if let Some(ready) = &spec.ready {
         wait_ready(&mut running, ready, Duration::from_secs(60))?;

@@ -91,8 +91,14 @@ struct EmulatorState {
 }
 
 /// The outputs of the IO table the summary shows: the laser power group output, the laser
-/// on and program start outputs (the stock OpenLMD map's).
-const SHOWN_OUTPUTS: [&str; 3] = ["GO_FL_PotenciaLaser1", "TdoLaserOn", "TdoPStartStat"];
+/// on and program start outputs (the stock OpenLMD map's), and the instructions left in the
+/// motion ring.
+const SHOWN_OUTPUTS: [&str; 4] = [
+    "GO_FL_PotenciaLaser1",
+    "TdoLaserOn",
+    "TdoPStartStat",
+    "ring",
+];
 
 #[derive(Debug, Serialize)]
 struct Summary {
@@ -338,7 +344,7 @@ fn watch_until_done(
         if started.elapsed() > timeout {
             break Outcome::Timeout;
         }
-        if let Some(dead) = children.iter_mut().find_map(|c| {
+        if let Some(dead) = children.iter_mut().filter(|c| !c.ends).find_map(|c| {
             c.child
                 .try_wait()
                 .ok()

@@ -104,14 +104,34 @@
 //! | force group output (85) | `85 1 0 #` | `85 1 BUFFER_OK` | `SetGO` now, on the group at `CASE params{1}` (1: `GO_FL_PotenciaLaser1`, the laser power) |
 //! | force analog output (86) | `86 0 0 #` | `86 1 BUFFER_OK` | `SetAO` now, on the signal at `CASE params{1}` (0: `AoGTV_ExternDisk`) |
 //! | force digital output (87) | `87 14 0 #` | `87 1 BUFFER_OK` | `SetDO` now, value `params{2} <> 0` |
+//! | set zone (9) | `9 0 1 1 1 #` | `9 1 ` | `fine pzone_tcp pzone_ori zone_ori`; `fine` = 1 is a fine point |
+//! | MoveL (1) | `1 x y z q1 q2 q3 q4 #` | `1 1 BUFFER_OK` | queued ([`Instruction`]), below |
+//! | MoveJ (10) | `10 x y z q1 q2 q3 q4 #` | `10 1 BUFFER_OK` | queued |
+//! | TriggL (11) | `11 x y z q1 q2 q3 q4 on #` | `11 1 BUFFER_OK` | queued; the beam on (`on` ≥ 1) or off at the move's start |
+//! | external axis (12) | `12 axis position speed #` | `12 1 BUFFER_OK` | queued; axis 1 `eax_b`, 2 `eax_c`, degrees, `v_reax` |
+//! | wait input (93) | `93 index 0|1 #` | `93 1 BUFFER_OK` | queued `WaitDI` on `Di_FL_EstadBy`, `Di_FL_ErrorLaserApagado`, `TdiExtActiv`, `TdiLaserOn`, `TdiLaserAsig`, `TdiLaserReady`; bad index `93 0 BUFFER_OK` |
+//! | wait time (94) | `94 seconds #` | `94 1 BUFFER_OK` | queued `WaitTime` |
+//! | queued outputs (95, 96, 97) | `95 1 0 #` | `95 1 BUFFER_OK` | the 85/86/87 tables, set when the motion task reaches them (95 index 0 clamped to 31); bad index `95 0 BUFFER_OK` |
 //! | cancel motion (100) | `100 #` | `100 1 ` | see below |
 //! | close (99) | `99 #` | none; the server closes the socket | `FullReset`, close, listen again |
+//!
+//! ## The motion ring
+//!
+//! Codes 1, 10, 11, 12, 93, 94, 95, 96 and 97 do not run when received: the command task
+//! stores them, with the speed set at that moment, in the ring the motion task
+//! (`SERVER_motion.mod`) runs in order, one after the other. The ring has slots 1 to 49
+//! (`n_cartesian_command` the next to fill, `n_cartesian_motion` the one running) and is
+//! full at 48 instructions, the running one included. When it is full every queued code
+//! answers `"<code> 1 BUFFER_FULL"` and is NOT queued: a planner streaming a job sends it
+//! again later (`layerguard job send`, [`job`]). The forced outputs 85, 86 and 87 check the
+//! ring first too, so **while a streamed job keeps the ring full, `85 1 0` is refused**:
+//! a pause must empty the ring (100) and force the output again. robot-io does.
 //!
 //! Quaternions are RAPID's `orient`: `q1` is the scalar part, then `q2 q3 q4` the vector
 //! part (w, x, y, z). Lengths are mm, angles degrees.
 //!
-//! Replies of 85, 86 and 87: the module first checks that the motion buffer (a ring of 49
-//! commands shared with `SERVER_motion.mod`) is not full, then the index:
+//! Replies of 85, 86 and 87: the module first checks that the motion ring (above) is not
+//! full, then the index:
 //!
 //! | reply | meaning |
 //! |---|---|

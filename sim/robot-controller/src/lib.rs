@@ -8,9 +8,21 @@
 //! - the command server (`SERVER_command.mod`, port 5000): ping, get joints, get
 //!   cartesian, set tool, set work object, set speed, set zone, force analog and digital
 //!   outputs, robot info, cancel motion, the three resets, the two configurations, close.
-//!   `ParseMsg` is emulated with its quirks. Codes the emulator does not model (moves,
-//!   waits, group and buffered outputs) are answered `"<code> 0 "`, a refusal. The
-//!   motion buffer is always empty, so `BUFFER_FULL` never comes;
+//!   `ParseMsg` is emulated with its quirks. The job instructions (1 MoveL, 10 MoveJ,
+//!   11 TriggL, 12 external axis, 93 wait input, 94 wait time, 95/96/97 queued outputs) go
+//!   into the 48-slot motion ring ([`ring`]) and are answered `BUFFER_OK`, or `BUFFER_FULL`
+//!   when it is full — as are the forced outputs 85/86/87, which a full ring refuses too;
+//! - the motion task (`SERVER_motion.mod`): it runs the ring in order, each instruction when
+//!   the one before ended: moves at the speed set when they were queued (the longer of the
+//!   distance over `v_tcp` and the rotation over `v_ori`; MoveJ is interpolated as MoveL),
+//!   `TriggL` switching the configured laser's trigger output (code 110: 0 Rofin
+//!   `Do_FL_RayoLaserEnc`, 1 Trumpf `TdoPStartStat`) at the move's start, external axes at
+//!   `v_reax`, waits, and the queued outputs when reached. Targets are the TCP of the current
+//!   tool in the current work object. The inputs a job can wait for are an emulated laser
+//!   source's (`TdiLaserOn` follows `TdoLaserOn`, `TdiLaserReady` is 1, …). Deviations: no
+//!   zones (each move ends on its target, with no corner blending and no braking), no
+//!   `WaitTime 0.1` throttle between instructions, and a code 12 with an axis other than 1
+//!   or 2 is a no-op (the module runs whatever the slot held before);
 //! - the logger (`LOGGER_raw.mod`, port 5001, a frame every 20 ms: joints and the two
 //!   positioner axes), or with `logger.format = "text"` the open_abb `LOGGER.mod` frames;
 //! - the sim link (below), which no controller has.
@@ -25,6 +37,12 @@
 //! handler does.
 //!
 //! # The job
+//!
+//! A planner streams its job into the ring (`layerguard job send`; the one command client
+//! of a stock controller, or, with `command.planner_bind` / `--planner-port`, a second
+//! command server task beside robot-io's, both feeding the one ring). `--streamed`
+//! (`job.start = "hold"`) leaves the robot to the streamed job. The built-in print below
+//! stays as a convenience; while it runs, the ring waits.
 //!
 //! The emulated print program: when the job starts (`job.start`: on the first command
 //! client by default), it sets the laser power output (`io.laser_power`, by default the
@@ -81,8 +99,11 @@
 //! now, every group, analog and digital output by its `EIO.cfg` name (digital as 0 or 1):
 //!
 //! ```text
-//! IO GO_FL_Programa=0 GO_FL_PotenciaLaser1=10355 … AoGTV_ExternDisk=0 … TdoLaserOn=1 TdoPStartStat=1\n
+//! IO GO_FL_Programa=0 GO_FL_PotenciaLaser1=10355 … AoGTV_ExternDisk=0 … TdoLaserOn=1 TdoPStartStat=1 ring=0\n
 //! ```
+//!
+//! The last entry, `ring`, is how many instructions the motion ring holds (the one being run
+//! included).
 //!
 //! # Layout
 //!

@@ -622,6 +622,7 @@ fn io_line(shared: &Shared) -> String {
     for (name, on) in &snap.digital {
         line.push_str(&format!(" {name}={}", u8::from(*on)));
     }
+    line.push_str(&format!(" ring={}", snap.queued));
     line.push('\n');
     line
 }
