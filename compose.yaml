@@ -9,8 +9,8 @@
 #   offline: deploy/docker/build-offline.sh
 #            docker-compose -f compose.yaml -f deploy/compose/offline.yaml up -d
 #
-# The robot emulator starts printing the scene (LAYERGUARD_SCENE, default the bulge) when
-# robot-io connects, so robot-io starts last. Published ports are on 127.0.0.1 only:
+# The planner streams the layer of the scene (LAYERGUARD_SCENE, default the bulge) into the
+# robot emulator once robot-io is up, so the planner starts last. Published ports are on 127.0.0.1 only:
 # Grafana 3000, Prometheus 9090, Alertmanager 9093, the alert inbox 9095, the router 7447,
 # the robot emulator's sim link 5999, the services' /metrics and /health 9101-9106.
 
@@ -44,8 +44,10 @@ services:
 
   robot-emulator:
     <<: *layerguard
+    # --streamed: the robot prints what the planner streams (port 5002), not its raster.
     command: [layerguard-robot-emulator, --config, deploy/demo/robot-emulator.toml,
-              --scene, "${LAYERGUARD_SCENE:-deploy/sim/bulge.toml}", --bind, 0.0.0.0]
+              --scene, "${LAYERGUARD_SCENE:-deploy/sim/bulge.toml}", --bind, 0.0.0.0,
+              --streamed, --planner-port, "5002"]
     ports: ["127.0.0.1:5999:5999"]
     healthcheck:
       <<: *health
@@ -148,6 +150,19 @@ services:
     healthcheck:
       <<: *health
       test: [CMD, curl, -fsS, -o, /dev/null, "http://127.0.0.1:9101/health"]
+
+  planner:
+    # The cell's path planner: streams the layer (the raster over the scene's part) into
+    # the controller's 48-slot motion ring on the emulator's planner port, keeping it full,
+    # and stops at robot-io's first safe command (a paused print is not resumed by the rest
+    # of its job). It ends by itself: after the layer, or at the pause.
+    <<: *layerguard
+    restart: "no"
+    command: [layerguard, job, send, --raster, "${LAYERGUARD_SCENE:-deploy/sim/bulge.toml}",
+              --controller, "robot-emulator:5002", --cell, "${LAYERGUARD_CELL:-cell-1}",
+              --connect, "tcp/zenohd:7447"]
+    depends_on:
+      robot-io: {condition: service_healthy}
 
   prometheus:
     image: ${LAYERGUARD_PROMETHEUS_IMAGE:-prom/prometheus:v2.53.4}

@@ -21,6 +21,7 @@ services:
   pose-fusion: *offline
   profiler: *offline
   robot-io: *offline
+  planner: *offline
   alert-webhook: *offline
   prometheus:
     image: ${LAYERGUARD_PROMETHEUS_IMAGE:-layerguard-prometheus:offline}

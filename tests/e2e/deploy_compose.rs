@@ -28,7 +28,8 @@ const SIM_LINK: u16 = 5999;
 const PROFILER: u16 = 9102;
 const ALERTING: u16 = 9106;
 const ALERT_INBOX: u16 = 9095;
-/// Containers of the offline stack: compose.yaml's services without Grafana.
+/// Containers of the offline stack still running at the end: compose.yaml's services
+/// without Grafana and the planner (which ends at the pause).
 const CONTAINERS: usize = 12;
 const SERVICES: [&str; 6] = [
     "robot-io",
@@ -184,6 +185,21 @@ fn scenario(project: &Project) -> anyhow::Result<()> {
     );
     let profiles = metric_at(PROFILER, "layerguard_profiler_profiles_total").unwrap_or(0.0);
     assert!(profiles > 500.0, "the cell scanned: {profiles} profiles");
+    // The layer was a streamed job, and the pause stopped its planner.
+    let planner = wait_for(Duration::from_secs(20), "the planner to stop", || {
+        let out = project
+            .command(&["logs", "--no-color", "planner"])
+            .output()
+            .map_err(|e| e.to_string())?;
+        let log = String::from_utf8_lossy(&out.stdout).into_owned()
+            + &String::from_utf8_lossy(&out.stderr);
+        if log.contains("job stopped by the cell") {
+            Ok(Some(()))
+        } else {
+            Err(log)
+        }
+    });
+    assert!(planner.is_ok(), "{planner:?}");
 
     let (alert, firing) = wait_for(
         Duration::from_secs(60),

@@ -1081,10 +1081,15 @@ fn the_compose_files_agree_with_deploy_and_prometheus() -> anyhow::Result<()> {
                 svc["restart"].as_str().is_some(),
                 "{file} {name}: restart policy"
             );
-            assert!(
-                !seq(&svc["healthcheck"]["test"], "healthcheck")?.is_empty(),
-                "{file} {name}"
-            );
+            // A job that ends by itself (the planner) is never restarted and has no health.
+            if svc["restart"].as_str() == Some("no") {
+                assert!(svc["healthcheck"].is_null(), "{file} {name}: a job");
+            } else {
+                assert!(
+                    !seq(&svc["healthcheck"]["test"], "healthcheck")?.is_empty(),
+                    "{file} {name}"
+                );
+            }
             let Some(cmd) = svc["command"].as_sequence() else {
                 continue;
             };
