@@ -28,9 +28,9 @@ const SIM_LINK: u16 = 5999;
 const PROFILER: u16 = 9102;
 const ALERTING: u16 = 9106;
 const ALERT_INBOX: u16 = 9095;
-/// Containers of the offline stack still running at the end: compose.yaml's services
-/// without Grafana and the planner (which ends at the pause).
-const CONTAINERS: usize = 12;
+/// Containers of the offline stack: compose.yaml's services without Grafana (the planner's
+/// included: it has exited at the pause).
+const CONTAINERS: usize = 13;
 const SERVICES: [&str; 6] = [
     "robot-io",
     "profiler",

@@ -249,6 +249,18 @@ mod tests {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         let f = LaunchFile::load(&root.join("deploy/demo/launch.toml")).expect("launch file");
         assert!(f.processes.iter().any(|p| p.name == "router"));
-        assert_eq!(f.processes.len(), 9, "router, two emulators, six services");
+        assert_eq!(
+            f.processes.len(),
+            10,
+            "router, two emulators, six services, the planner"
+        );
+        // Only the planner ends by itself.
+        let ends: Vec<&str> = f
+            .processes
+            .iter()
+            .filter(|p| p.ends)
+            .map(|p| p.name.as_str())
+            .collect();
+        assert_eq!(ends, ["planner"]);
     }
 }
