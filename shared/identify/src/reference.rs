@@ -118,29 +118,43 @@ pub fn fit_reference_plane(
     ))
 }
 
-/// Least share of the points a plateau must hold within `±t/4` to be the layer's top: a
-/// sine ripple's crest holds under 30 %, a top with one large trench or bulge most of it.
-pub const PLATEAU_SHARE: f64 = 0.4;
+/// Least share of the points a plateau must hold within `±t/4` to be the layer's top: the
+/// most common height of the top is the layer's, even when a defect (a trench along a wall,
+/// a ripple over part of a disc, a wide blob) holds as many points as it over its whole depth.
+pub const PLATEAU_SHARE: f64 = 0.2;
 
-/// A second height holding this share of the plateau's points makes the window two-levelled
-/// (a ripple's crests and troughs): the plane stays between them.
+/// A second peak of the height distribution holding this share of the plateau's points, and
+/// cut from it by a valley, makes the window two-levelled (a ripple over the whole window: its
+/// crests and troughs): the plane stays between them.
 pub const RIVAL_SHARE: f64 = 0.8;
 
-/// Random planes tried for the plateau.
-const PLATEAU_TRIALS: usize = 200;
+/// A rival is a separate level when the distribution between it and the plateau dips under
+/// this share of the rival's count (the shoulder of one broad plateau does not).
+pub const VALLEY_SHARE: f64 = 0.85;
+
+/// The plateau's own plane may turn this far from the fitted one, radians (3 degrees, the
+/// steepest tilt of a layer in a window); more, and it keeps the fitted attitude at the
+/// plateau's height.
+const MAX_PLATEAU_TURN_RAD: f64 = 0.052;
+
+/// Refits of the plateau plane to its own points.
+const PLATEAU_REFITS: usize = 3;
 
 /// Moves a fitted `plane` onto the window's dominant plateau, when one large defect of one sign
 /// pulled or tilted it off: a trench along a thin wall, a bulge over much of a narrow top, a
-/// large pit on one side of a ring. Returns the plane refitted to the plateau, or `None` when
-/// the plane stays.
+/// large pit on one side of a ring, a ripple over part of a disc. Returns the plane refitted
+/// to the plateau, or `None` when the plane stays.
 ///
-/// The plateau is the plane through three of the points that holds the most points within
-/// `±t/4` (RANSAC), refitted to those points. It replaces the fitted plane when it holds at
-/// least [`PLATEAU_SHARE`] of the points and no other height `t/2` or more away from it holds
-/// [`RIVAL_SHARE`] as many (a ripple has two such levels, its crests and troughs, and the
-/// fitted plane, between them, is the right one). A defect's own points spread over its whole
-/// depth while a layer's top does not, so a defect cannot outweigh the plateau unless it
-/// covers most of the window.
+/// The plateau is the most common height of the top along the fitted plane's normal (the level
+/// whose `±t/4` holds the most points), refitted to its own points until it settles. A defect
+/// at one end of a long top that tilts the fit along it is not undone: a plane bridging the
+/// defect and the layer can hold as many points within `±t/4`. It replaces the fitted plane
+/// when it holds at least [`PLATEAU_SHARE`] of the points and the height distribution around it
+/// has no second peak holding [`RIVAL_SHARE`] as many points `t/2` or more away, with a valley
+/// between them ([`VALLEY_SHARE`]): a ripple over the whole window has two such levels, its
+/// crests and troughs, and the fitted plane, between them, is the right one. A defect's own
+/// points spread over its whole depth while a layer's top does not, so a defect outweighs the
+/// plateau only when it covers most of the window.
 pub fn settle_on_plateau(
     points: &[Point3<f32>],
     plane: &Plane,
@@ -153,48 +167,58 @@ pub fn settle_on_plateau(
         return None;
     }
     let keep = t / 4.0;
-    let support = |q: &Plane| {
-        sample
-            .iter()
-            .filter(|p| q.signed_distance(p).abs() <= keep)
-            .count()
-    };
-    let mut best = (support(plane), *plane);
-    let mut rng = 0x9E37_79B9_7F4A_7C15_u64;
-    let mut next = |n: usize| {
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
-        (rng % n as u64) as usize
-    };
-    for _ in 0..PLATEAU_TRIALS {
-        let (a, b, c) = (
-            sample[next(sample.len())],
-            sample[next(sample.len())],
-            sample[next(sample.len())],
-        );
-        let normal = (b - a).cross(&(c - a));
-        // Only planes near the fitted one's attitude: the layer's top, not a flank.
-        if normal.norm() < 1e-9 || normal.normalize().dot(&plane.normal()).abs() < 0.996 {
-            continue;
-        }
-        let Ok(candidate) = Plane::from_point_normal(&a, &normal) else {
-            continue;
-        };
-        let n = support(&candidate);
-        if n > best.0 {
-            best = (n, candidate);
+    // The most common height along the fitted plane's normal: the level whose `±t/4` holds
+    // the most points (bins of `t/20`).
+    let normal = plane.normal();
+    let residuals: Vec<f64> = sample.iter().map(|p| plane.signed_distance(p)).collect();
+    let step = t / 20.0;
+    let span = 4.0 * t;
+    let cells = (2.0 * span / step).ceil() as usize;
+    let mut counts = vec![0usize; cells];
+    for r in &residuals {
+        if r.abs() < span {
+            counts[(((r + span) / step) as usize).min(cells - 1)] += 1;
         }
     }
-    let (most, rough) = best;
-    let refit = Plane::fit(
-        sample
+    let reach = (keep / step).round() as usize;
+    let (level, most) = (0..cells)
+        .map(|c| {
+            let n: usize = counts[c.saturating_sub(reach)..(c + reach + 1).min(cells)]
+                .iter()
+                .sum();
+            ((c as f64 + 0.5) * step - span, n)
+        })
+        .fold((0.0, 0), |best, x| if x.1 > best.1 { x } else { best });
+    let on_level = |p: &Point3<f64>| (plane.signed_distance(p) - level).abs() <= keep;
+    let mut refit = Plane::fit(sample.iter().copied().filter(|p| on_level(p)))
+        .ok()?
+        .facing_up();
+    // Settled on the plateau's own points: each refit takes the points within `±t/4` of the
+    // last one.
+    for _ in 0..PLATEAU_REFITS {
+        let Ok(next) = Plane::fit(
+            sample
+                .iter()
+                .copied()
+                .filter(|p| refit.signed_distance(p).abs() <= keep),
+        ) else {
+            break;
+        };
+        refit = next.facing_up();
+    }
+    let refit = if refit.angle_to(plane) <= MAX_PLATEAU_TURN_RAD {
+        refit
+    } else {
+        let mut along: Vec<f64> = residuals
             .iter()
             .copied()
-            .filter(|p| rough.signed_distance(p).abs() <= keep),
-    )
-    .ok()?
-    .facing_up();
+            .filter(|r| (r - level).abs() <= keep)
+            .collect();
+        along.sort_by(f64::total_cmp);
+        let median = along.get(along.len() / 2).copied().unwrap_or(level);
+        let foot = sample[0] - normal * (plane.signed_distance(&sample[0]) - median);
+        Plane::from_point_normal(&foot, &normal).ok()?.facing_up()
+    };
     let centre = Point3::from(
         sample.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / sample.len() as f64,
     );
@@ -205,7 +229,8 @@ pub fn settle_on_plateau(
     if (most as f64) < PLATEAU_SHARE * sample.len() as f64 {
         return None;
     }
-    // The most populated height `t/2` or more from the plateau, in bins of `t/10`.
+    // The height distribution around the plateau, in bins of `t/10`, each counting the points
+    // within `±t/4` of its height (as the plateau's own count does).
     let bin = t / 10.0;
     let reach = 4.0 * t;
     let bins = (2.0 * reach / bin).ceil() as usize;
@@ -217,17 +242,27 @@ pub fn settle_on_plateau(
         }
     }
     let half = (keep / bin).round() as usize;
-    let height = |b: usize| (b as f64 + 0.5) * bin - reach;
-    let rival = (0..bins)
-        .filter(|&b| height(b).abs() >= t / 2.0)
+    let window: Vec<usize> = (0..bins)
         .map(|b| {
             hist[b.saturating_sub(half)..(b + half + 1).min(bins)]
                 .iter()
-                .sum::<usize>()
+                .sum()
         })
-        .max()
-        .unwrap_or(0);
-    ((rival as f64) < RIVAL_SHARE * most as f64).then_some(refit)
+        .collect();
+    let height = |b: usize| (b as f64 + 0.5) * bin - reach;
+    let zero = ((reach / bin) as usize).min(bins - 1);
+    let own = window[zero].max(most);
+    // A rival level: a peak `t/2` or more away, as populated as the plateau nearly, with the
+    // distribution between them dipping well under it.
+    let rival = (0..bins).any(|b| {
+        if height(b).abs() < t / 2.0 || (window[b] as f64) < RIVAL_SHARE * own as f64 {
+            return false;
+        }
+        let (lo, hi) = if b < zero { (b, zero) } else { (zero, b) };
+        let valley = window[lo..=hi].iter().copied().min().unwrap_or(0);
+        (valley as f64) < VALLEY_SHARE * window[b] as f64
+    });
+    (!rival).then_some(refit)
 }
 
 /// A plateau plane turned less than this from the fitted one (and moved less than
@@ -317,6 +352,69 @@ mod tests {
             report.inliers,
             pts.len(),
             "every point of the ripple is in the band"
+        );
+    }
+
+    /// A ripple over a third of the window (its crests and troughs ±0.4 mm, t = 0.3 mm) on a
+    /// flat layer: the fit may land anywhere between, the plateau is the flat two thirds.
+    #[test]
+    fn a_ripple_over_part_of_the_window_settles_on_the_flat_layer() {
+        let t = 0.3;
+        let wave = |x: f32, _y: f32| {
+            if x < 10.0 {
+                0.4 * (std::f32::consts::TAU * x / 2.5).sin()
+            } else {
+                0.0
+            }
+        };
+        let pts = window(&truth(), 0.02, wave);
+        // A start pulled up by 0.15 mm and tilted: what a crest-heavy fit gives.
+        let off = Plane::from_coefficients(0.013, -0.02, 1.0, -5.15).expect("plane");
+        let settled = settle_on_plateau(&pts, &off, t).expect("moved");
+        let centre = Point3::new(20.0, 15.0, 5.0);
+        assert!(
+            (settled.signed_distance(&centre) - truth().signed_distance(&centre)).abs() < 0.02,
+            "{settled:?}"
+        );
+        assert!(settled.angle_to(&truth()) < 1e-3);
+    }
+
+    /// A ripple over the whole window has two levels, crests and troughs, with a valley
+    /// between: no plateau, the fitted plane (between them) stays.
+    #[test]
+    fn a_ripple_over_the_whole_window_has_no_plateau() {
+        let wave = |x: f32, _y: f32| 0.4 * (std::f32::consts::TAU * (x - 14.95) / 5.98).cos();
+        let pts = window(&truth(), 0.02, wave);
+        let (fitted, _) = fit_reference_plane(&pts, None).expect("fit");
+        assert_eq!(settle_on_plateau(&pts, &fitted, 0.3), None);
+    }
+
+    /// A 3 mm wide strip (a thin wall's top) with a trench over its middle 40 %: the plateau
+    /// is the untouched 60 %, and its plane does not tip about the strip's axis.
+    #[test]
+    fn a_trench_along_a_thin_wall_leaves_the_plateau_on_the_wall() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let [a, b, c, d] = truth().coefficients();
+        let mut pts = Vec::new();
+        for i in 0..300 {
+            for j in 0..30 {
+                let (x, y) = (0.1 * i as f32, 10.0 + 0.1 * j as f32);
+                let z = (-(a * f64::from(x) + b * f64::from(y) + d) / c) as f32;
+                let trench = if (9.0..21.0).contains(&x) { -0.3 } else { 0.0 };
+                pts.push(Point3::new(x, y, z + trench + rng.gen_range(-0.02..=0.02)));
+            }
+        }
+        let (fitted, _) = fit_reference_plane(&pts, None).expect("fit");
+        let settled = settle_on_plateau(&pts, &fitted, 0.3).unwrap_or(fitted);
+        let centre = Point3::new(20.0, 11.5, 5.0);
+        assert!(
+            (settled.signed_distance(&centre) - truth().signed_distance(&centre)).abs() < 0.02,
+            "{settled:?}"
+        );
+        assert!(
+            settled.angle_to(&truth()) < 2e-3,
+            "{}",
+            settled.angle_to(&truth())
         );
     }
 

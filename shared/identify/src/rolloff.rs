@@ -36,7 +36,10 @@ pub const RIM_MM: f64 = 0.4;
 /// it runs along its own side of the border up to a corner or cut end and rises inwards: a
 /// collapsed edge (a few mm to about 20 mm long, a small share of a window's rim) on a border
 /// that does not roll is no roll-off profile. Over it, the window's part border rolls (its
-/// cut ends do not), and a collapsed edge is deeper than the profile measured along it all.
+/// cut ends do not), and a collapsed edge is deeper than the profile measured along it all;
+/// a dip the rim climbs out of on both sides along its own side of the border is a collapsed
+/// edge there too, whatever share of the rim it holds (a border that rolls dips all along, so
+/// a long collapse on a thin wall does not become the roll-off profile that hides it).
 pub const ROLLING_SHARE: f64 = 0.25;
 
 /// Radius along the border over which a rim cell's neighbours must roll too, mm.
@@ -131,22 +134,24 @@ impl RollOff {
             .collect();
         let deep = rim_depth.iter().filter(|(_, d)| *d < rolling_depth).count();
         let mut rolls = vec![false; nu * nv];
+        let normals: Vec<[f64; 2]> = rim_depth
+            .iter()
+            .map(|&(c, _)| inward_normal(dist, nu, nv, c))
+            .collect();
+        let dips: Vec<bool> = rim_depth.iter().map(|(_, d)| *d < rolling_depth).collect();
+        let bounded = bounded_dips(&rim_depth, &normals, &dips, nv, cell);
         if deep as f64 >= ROLLING_SHARE * rim_depth.len() as f64 {
-            // The border rolls: a good part of the rim is below the top.
-            for &(c, depth) in &rim_depth {
-                rolls[c] = depth < rolling_depth;
+            // The border rolls: a good part of the rim is below the top. A dip that the rim
+            // on its own side of the border climbs out of at both ends is a collapsed edge on
+            // it, however long (a border that rolls dips all along).
+            for (k, &(c, _)) in rim_depth.iter().enumerate() {
+                rolls[c] = dips[k] && !bounded[k];
             }
         } else {
             // Little of the rim dips: a dip rolls when the rim around it dips too, or when it
             // runs up to a corner or a cut end along its own side of the border and rises
             // inwards (a short window's stretch of part border, between long cut ends).
             let border = border_median(&rim_depth, nv, cell);
-            let normals: Vec<[f64; 2]> = rim_depth
-                .iter()
-                .map(|&(c, _)| inward_normal(dist, nu, nv, c))
-                .collect();
-            let dips: Vec<bool> = rim_depth.iter().map(|(_, d)| *d < rolling_depth).collect();
-            let bounded = bounded_dips(&rim_depth, &normals, &dips, nv, cell);
             let rise = f64::from(half_layer_mm) * RISE_LAYERS * 2.0;
             for (k, &(c, depth)) in rim_depth.iter().enumerate() {
                 let rises = count_in_box[c] > 0.0 && sum_in_box[c] / count_in_box[c] > depth + rise;
