@@ -3,11 +3,10 @@
 //! silent sensor turns the profiler unhealthy; an overloaded cleaning service drops whole
 //! windows and counts them, and never reports a window short of its points.
 
-use std::path::Path;
 use std::time::Duration;
 
 use layerguard_tests::{
-    Collected, Proc, Router, bin, emulator_state, free_port, http_get, metric, wait_until,
+    Collected, Proc, Router, bin, emulator_state, free_port, http_get, metric, service, wait_until,
     workspace_root,
 };
 use layerguard_wire::msg::{CloudChunk, Header, Profile, ProfileSpan, SegmentedWindow};
@@ -16,37 +15,6 @@ use layerguard_wire::{Cell, encode, now_ns, points};
 
 fn args(list: &[&str]) -> Vec<String> {
     list.iter().map(|s| s.to_string()).collect()
-}
-
-fn service(
-    name: &str,
-    router: &Router,
-    cell: &str,
-    config: &Path,
-    metrics: u16,
-    dir: &Path,
-) -> anyhow::Result<Proc> {
-    let p = Proc::start(
-        &format!("{name}-{metrics}"),
-        &bin(&format!("layerguard-{name}")),
-        &args(&[
-            "--config",
-            &config.display().to_string(),
-            "--cell",
-            cell,
-            "--mode",
-            "client",
-            "--connect",
-            &router.endpoint,
-            "--metrics",
-            &format!("127.0.0.1:{metrics}"),
-        ]),
-        dir,
-    )?;
-    wait_until(Duration::from_secs(20), "the service's metrics", || {
-        http_get(metrics, "/metrics").is_ok()
-    })?;
-    Ok(p)
 }
 
 #[test]

@@ -7,7 +7,7 @@ use std::io::{Read, Write};
 use std::net::TcpListener;
 use std::time::Duration;
 
-use layerguard_tests::robot::{RobotPorts, robot_emulator, robot_io};
+use layerguard_tests::robot::{RobotPorts, robot_emulator, robot_io, stream_job};
 use layerguard_tests::{
     Collected, Proc, Router, bin, emulator_io, emulator_state, free_port, http_get, metric,
     wait_until,
@@ -434,31 +434,8 @@ fn a_pause_during_a_streamed_job_empties_the_ring_and_leaves_the_laser_off() -> 
     assert!(moves >= 200, "{moves} moves");
     let file = dir.path().join("layer.job");
     std::fs::write(&file, &job)?;
-    let mut send = Proc::start(
-        "job-send",
-        &bin("layerguard"),
-        &[
-            "job".to_string(),
-            "send".into(),
-            file.display().to_string(),
-            "--controller".into(),
-            format!("127.0.0.1:{planner}"),
-            "--cell".into(),
-            "rio8".into(),
-            "--connect".into(),
-            router.endpoint.clone(),
-        ],
-        dir.path(),
-    )?;
     // The layer prints from the streamed job: beam on, ring full.
-    wait_until(
-        Duration::from_secs(30),
-        "the ring to fill and the robot to print",
-        || {
-            emulator_io(p.sim_link).is_ok_and(|io| io.get("ring") == Some(&48.0))
-                && emulator_state(p.sim_link).is_ok_and(|e| e.moving && e.laser_on)
-        },
-    )?;
+    let mut send = stream_job(&file, planner, "rio8", &router, p.sim_link, dir.path())?;
     std::thread::sleep(Duration::from_secs(2));
     let io = emulator_io(p.sim_link)?;
     assert!(io["ring"] >= 40.0, "the job keeps the ring full: {io:?}");

@@ -15,12 +15,11 @@
 
 use std::time::Duration;
 
-use layerguard_tests::robot::{RobotPorts, robot_emulator, robot_io};
+use layerguard_tests::robot::{RobotPorts, robot_emulator, robot_io, stream_job};
 use layerguard_tests::{
-    Collected, Proc, Router, bin, client_session, emulator_io, emulator_state, free_port,
-    wait_until,
+    Collected, Router, bin, client_session, emulator_io, free_port, wait_until,
 };
-use layerguard_wire::msg::{CommandReply, Header, RobotCommand, RobotState, SafeCommand};
+use layerguard_wire::msg::{CommandReply, Header, Motion, RobotCommand, RobotState, SafeCommand};
 use layerguard_wire::{Cell, encode, now_ns};
 
 struct Run {
@@ -47,34 +46,15 @@ fn one(run: u64, job: &std::path::Path) -> anyhow::Result<Run> {
     let states = rt.block_on(Collected::<RobotState>::on(&session, cell.robot_state()))?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let _rio = robot_io(&p, &router, "bench", "", dir.path())?;
-    let _send = Proc::start(
-        "job-send",
-        &bin("layerguard"),
-        &[
-            "job".to_string(),
-            "send".into(),
-            job.display().to_string(),
-            "--controller".into(),
-            format!("127.0.0.1:{planner}"),
-            "--cell".into(),
-            "bench".into(),
-            "--connect".into(),
-            router.endpoint.clone(),
-        ],
-        dir.path(),
-    )?;
-    wait_until(Duration::from_secs(30), "robot-io's state stream", || {
-        states
-            .all()
-            .last()
-            .is_some_and(|s| s.motion == layerguard_wire::msg::Motion::Moving)
-    })?;
+    let _send = stream_job(job, planner, "bench", &router, p.sim_link, dir.path())?;
     wait_until(
         Duration::from_secs(30),
-        "a full ring and the beam on",
+        "robot-io to see the robot move",
         || {
-            emulator_io(p.sim_link).is_ok_and(|io| io.get("ring") == Some(&48.0))
-                && emulator_state(p.sim_link).is_ok_and(|e| e.moving && e.laser_on)
+            states
+                .all()
+                .last()
+                .is_some_and(|s| s.motion == Motion::Moving)
         },
     )?;
     // Somewhere along the layer: 0.5 to 2 s in, by the run number.

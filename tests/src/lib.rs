@@ -318,6 +318,40 @@ pub async fn client_session(endpoint: &str) -> anyhow::Result<zenoh::Session> {
     layerguard_runtime::open_session(&cfg).await
 }
 
+/// Service `layerguard-<name>` for `cell` with `config`, a client of `router`, once its
+/// metrics on `metrics` answer; its log is `<dir>/<name>-<metrics>.log`.
+pub fn service(
+    name: &str,
+    router: &Router,
+    cell: &str,
+    config: &Path,
+    metrics: u16,
+    dir: &Path,
+) -> anyhow::Result<Proc> {
+    let p = Proc::start(
+        &format!("{name}-{metrics}"),
+        &bin(&format!("layerguard-{name}")),
+        &[
+            "--config",
+            &config.display().to_string(),
+            "--cell",
+            cell,
+            "--mode",
+            "client",
+            "--connect",
+            &router.endpoint,
+            "--metrics",
+            &format!("127.0.0.1:{metrics}"),
+        ]
+        .map(str::to_string),
+        dir,
+    )?;
+    wait_until(Duration::from_secs(20), "the service's metrics", || {
+        http_get(metrics, "/metrics").is_ok()
+    })?;
+    Ok(p)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

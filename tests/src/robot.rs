@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use crate::{Proc, Router, bin, emulator_state, free_port, http_get, wait_until};
+use crate::{Proc, Router, bin, emulator_io, emulator_state, free_port, wait_until};
 
 /// The ports of one emulated controller and its robot-io.
 pub struct RobotPorts {
@@ -69,24 +69,43 @@ pub fn robot_io(
             p.command, p.logger
         ),
     )?;
-    let args: Vec<String> = [
-        "--config",
-        &cfg.display().to_string(),
-        "--cell",
-        cell,
-        "--mode",
-        "client",
-        "--connect",
-        &router.endpoint,
-        "--metrics",
-        &format!("127.0.0.1:{}", p.metrics),
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    let r = Proc::start("robot-io", &bin("layerguard-robot-io"), &args, dir)?;
-    wait_until(Duration::from_secs(20), "robot-io's metrics", || {
-        http_get(p.metrics, "/metrics").is_ok()
-    })?;
-    Ok(r)
+    crate::service("robot-io", router, cell, &cfg, p.metrics, dir)
+}
+
+/// `layerguard job send FILE` to the emulator's planner port, stopping at `cell`'s first
+/// safe command, once the emulator's motion ring is full (48) and the beam on.
+pub fn stream_job(
+    file: &Path,
+    planner: u16,
+    cell: &str,
+    router: &Router,
+    sim_link: u16,
+    dir: &Path,
+) -> anyhow::Result<Proc> {
+    let send = Proc::start(
+        "job-send",
+        &bin("layerguard"),
+        &[
+            "job",
+            "send",
+            &file.display().to_string(),
+            "--controller",
+            &format!("127.0.0.1:{planner}"),
+            "--cell",
+            cell,
+            "--connect",
+            &router.endpoint,
+        ]
+        .map(str::to_string),
+        dir,
+    )?;
+    wait_until(
+        Duration::from_secs(30),
+        "the ring to fill and the robot to print",
+        || {
+            emulator_io(sim_link).is_ok_and(|io| io.get("ring") == Some(&48.0))
+                && emulator_state(sim_link).is_ok_and(|e| e.moving && e.laser_on)
+        },
+    )?;
+    Ok(send)
 }

@@ -387,35 +387,35 @@ impl Controller {
                     to,
                     start,
                     seconds,
-                } => {
-                    let end = start + std::time::Duration::from_secs_f64(seconds);
-                    if now < end {
-                        let f = now.saturating_duration_since(start).as_secs_f64() / seconds;
+                } => match progress(start, seconds, now) {
+                    Progress::Under(f) => {
                         motion.tcp = Some(from.try_lerp_slerp(&to, f, 1e-9).unwrap_or(to));
                         return motion;
                     }
-                    motion.tcp = Some(to);
-                    self.ring_tcp = Some(to);
-                    end
-                }
+                    Progress::Over(end) => {
+                        motion.tcp = Some(to);
+                        self.ring_tcp = Some(to);
+                        end
+                    }
+                },
                 Running::Axis {
                     from,
                     to,
                     start,
                     seconds,
-                } => {
-                    let end = start + std::time::Duration::from_secs_f64(seconds);
-                    if now < end {
-                        let f = now.saturating_duration_since(start).as_secs_f64() / seconds;
+                } => match progress(start, seconds, now) {
+                    Progress::Under(f) => {
                         motion.axes = Some(PositionerAxes {
                             tilt: from.tilt + (to.tilt - from.tilt) * f,
                             turn: from.turn + (to.turn - from.turn) * f,
                         });
                         return motion;
                     }
-                    motion.axes = Some(to);
-                    end
-                }
+                    Progress::Over(end) => {
+                        motion.axes = Some(to);
+                        end
+                    }
+                },
                 Running::Wait { until } => {
                     if now < until {
                         return motion;
@@ -803,6 +803,23 @@ impl Controller {
             replies: self.replies,
             drops: self.drops,
         }
+    }
+}
+
+/// Where a motion of `seconds` begun at `start` is at an instant.
+enum Progress {
+    /// Under way, this share of it done.
+    Under(f64),
+    /// Over, since this instant.
+    Over(Instant),
+}
+
+fn progress(start: Instant, seconds: f64, now: Instant) -> Progress {
+    let end = start + std::time::Duration::from_secs_f64(seconds);
+    if now < end {
+        Progress::Under(now.saturating_duration_since(start).as_secs_f64() / seconds)
+    } else {
+        Progress::Over(end)
     }
 }
 
