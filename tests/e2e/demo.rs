@@ -7,7 +7,7 @@ use std::time::Duration;
 use layerguard_tests::{Proc, bin, wait_until, workspace_root};
 use serde_json::Value;
 
-/// The demo's JSON summary, its output, and the planner's log.
+/// The demo's JSON summary, its output, and the planner's log; the demo exited 0.
 fn demo(scene: &str) -> anyhow::Result<(Value, String, String)> {
     let dir = tempfile::tempdir()?;
     let out = dir.path().join("out");
@@ -28,8 +28,12 @@ fn demo(scene: &str) -> anyhow::Result<(Value, String, String)> {
     let log = dir.path().join("demo");
     std::fs::create_dir_all(&log)?;
     let mut p = Proc::start("demo", &bin("layerguard"), &args, &log)?;
-    p.wait_exit(Duration::from_secs(240))?;
+    let status = p.wait_exit(Duration::from_secs(240))?;
     let text = p.log_text();
+    anyhow::ensure!(
+        status.success(),
+        "the demo ended as its scene does not expect ({status}):\n{text}"
+    );
     // The JSON summary is the last thing printed: from the first line that is only "{".
     let start = text
         .find("\n{\n")
@@ -128,6 +132,7 @@ fn the_same_scene_without_the_bulge_ends_with_no_pause() -> anyhow::Result<()> {
         "the planner streamed the whole layer: {planner}"
     );
     assert_eq!(v["outcome"], "completed_without_pause", "{text}");
+    assert_eq!(v["expected_outcome"], "completed_without_pause", "{text}");
     assert!(v["pause"].is_null(), "{text}");
     assert!(
         v["defects_found"].as_array().is_some_and(Vec::is_empty),

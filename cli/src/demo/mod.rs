@@ -103,6 +103,9 @@ const SHOWN_OUTPUTS: [&str; 4] = [
 #[derive(Debug, Serialize)]
 struct Summary {
     outcome: Outcome,
+    /// What the scene should come to: a pause after its defect, or, for a scene without
+    /// one, the layer printed to its end with no pause. The exit code says whether it did.
+    expected_outcome: Outcome,
     cell: String,
     scene: String,
     duration_s: f64,
@@ -141,6 +144,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
     let model = line_model(&root, &launch, &scene_path)?;
+    let expected = if model.defects.is_empty() {
+        Outcome::CompletedWithoutPause
+    } else {
+        Outcome::PausedAfterDefect
+    };
     let cell = Cell::new(&launch.cell)?;
     let timeout = Duration::from_secs_f64(args.timeout_s.unwrap_or(launch.timeout_s));
     let vars = BTreeMap::from([
@@ -220,6 +228,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let mut summary = summarise(
         outcome,
+        expected,
         &launch,
         &root,
         &scene_path,
@@ -234,7 +243,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         print_summary(&summary);
     }
-    Ok(if summary.outcome == Outcome::PausedAfterDefect {
+    Ok(if summary.outcome == expected {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE
@@ -505,6 +514,7 @@ fn metric(text: &str, sample: &str) -> Option<f64> {
 #[allow(clippy::too_many_arguments)]
 fn summarise(
     outcome: Outcome,
+    expected: Outcome,
     launch: &LaunchFile,
     root: &Path,
     scene: &Path,
@@ -566,6 +576,7 @@ fn summarise(
     let st = o.last_state.as_ref();
     Summary {
         outcome,
+        expected_outcome: expected,
         cell: launch.cell.clone(),
         scene: rel(root, scene),
         duration_s: elapsed.as_secs_f64(),
@@ -705,7 +716,16 @@ fn print_summary(s: &Summary) {
     for a in &s.alerts {
         println!("  alert               {a}");
     }
-    println!("  outcome             {:?} (logs in {})", s.outcome, s.logs);
+    println!(
+        "  outcome             {:?}, as the scene expects: {} (logs in {})",
+        s.outcome,
+        if s.outcome == s.expected_outcome {
+            "yes".to_string()
+        } else {
+            format!("no, it expects {:?}", s.expected_outcome)
+        },
+        s.logs
+    );
 }
 
 fn rel(root: &Path, p: &Path) -> String {
