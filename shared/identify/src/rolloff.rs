@@ -36,22 +36,24 @@ pub const RIM_MM: f64 = 0.4;
 /// it runs along its own side of the border up to a corner or cut end and rises inwards: a
 /// collapsed edge (a few mm to about 20 mm long, a small share of a window's rim) on a border
 /// that does not roll is no roll-off profile. Over it, the window's part border rolls (its
-/// cut ends do not), and a collapsed edge is deeper than the profile measured along it all;
-/// a dip the rim climbs out of on both sides along its own side of the border is a collapsed
-/// edge there too, whatever share of the rim it holds (a border that rolls dips all along, so
-/// a long collapse on a thin wall does not become the roll-off profile that hides it).
+/// cut ends do not), and a collapsed edge is deeper than the profile measured along it all.
+/// In both cases a dip that its own side of the border climbs out of, on one side of it at
+/// least, is a collapsed edge: a border that rolls dips all along its side, while a collapse
+/// is a stretch of it, even one that runs into the window's cut end (so a long collapse on a
+/// thin wall does not become the roll-off profile that hides it).
 pub const ROLLING_SHARE: f64 = 0.25;
 
 /// Radius along the border over which a rim cell's neighbours must roll too, mm.
 pub const BORDER_MM: f64 = 10.0;
 
-/// Rim that does not dip, on each side of a dip along its border, that makes the dip a
-/// collapsed edge, mm.
+/// Rim that does not dip, beside a dip along its border, that makes the dip a collapsed
+/// edge, mm.
 pub const BOUND_MM: f64 = 0.4;
 
-/// Least cosine between the inward normals of two rim cells on one side of the border (a
-/// corner's diagonal cells count for both sides; a cut end meets a border at a right angle).
-pub const SAME_SIDE_COS: f64 = 0.6;
+/// Least cosine between the inward normals of two rim cells on one side of the border (25°:
+/// a corner's diagonal cells, at 45°, count for neither side, and a cut end meets a border at
+/// a right angle).
+pub const SAME_SIDE_COS: f64 = 0.9;
 
 /// How far the ring just inside a dip must stand above the dip, in layers, for the dip to
 /// be a roll-off rising inwards rather than a trench or collapse reaching the border.
@@ -263,12 +265,12 @@ fn border_median(rim: &[(usize, f64)], nv: usize, cell_mm: f64) -> Vec<f64> {
         .collect()
 }
 
-/// For each rim cell, whether the border it lies on comes back to the top's level on both
-/// sides of it within [`BORDER_MM`]: at least [`BOUND_MM`] of rim that faces the same way
-/// (inward normals within [`SAME_SIDE_COS`]) and does not dip, ahead of it and behind it
-/// along the border. A collapsed edge is such a bounded dip; a stretch of border that dips up
-/// to a corner or the window's cut end is not. Cut ends and the far side of a thin wall face
-/// another way and do not count.
+/// For each rim cell, whether the border it lies on comes back to the top's level beside it
+/// within [`BORDER_MM`]: at least [`BOUND_MM`] of rim that faces the same way (inward normals
+/// within [`SAME_SIDE_COS`]) and does not dip, ahead of it or behind it along the border. A
+/// collapsed edge is such a bounded dip, even when it runs into the window's cut end; a side
+/// of the border that dips from corner to corner or cut end to cut end is not. Cut ends and
+/// the far side of a thin wall face another way and do not count.
 fn bounded_dips(
     rim: &[(usize, f64)],
     normals: &[[f64; 2]],
@@ -315,7 +317,7 @@ fn bounded_dips(
                     }
                 }
             }
-            ahead >= needed && behind >= needed
+            ahead >= needed || behind >= needed
         })
         .collect()
 }
