@@ -469,3 +469,63 @@ fn a_pause_during_a_streamed_job_empties_the_ring_and_leaves_the_laser_off() -> 
     assert!(rio.terminate(Duration::from_secs(20))?.success());
     Ok(())
 }
+
+/// The ring held full by a planner (48 waits of 10 s: nothing drains it): the pause's forced
+/// output is refused `BUFFER_FULL`, robot-io cancels the ring and forces it again, in that
+/// order, and every output is read back at 0.
+#[test]
+fn a_full_ring_refuses_the_forced_output_and_robot_io_cancels_it_first() -> anyhow::Result<()> {
+    let Bus {
+        dir,
+        router,
+        p,
+        rt,
+        session,
+        cell,
+    } = Bus::new("rio9")?;
+    let planner = free_port();
+    let _emu = robot_emulator(
+        &p,
+        dir.path(),
+        &["--planner-port", &planner.to_string(), "--streamed"],
+    )?;
+    let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
+    let _rio = robot_io(&p, &router, "rio9", "", dir.path())?;
+    // The planner's session stays open to the end: closing it would run FullReset.
+    let mut job = std::net::TcpStream::connect(("127.0.0.1", planner))?;
+    job.set_read_timeout(Some(Duration::from_secs(5)))?;
+    let mut ask = |text: &str| -> anyhow::Result<String> {
+        job.write_all(text.as_bytes())?;
+        let mut buf = [0u8; 80];
+        let n = job.read(&mut buf)?;
+        Ok(String::from_utf8_lossy(&buf[..n]).into_owned())
+    };
+    assert_eq!(ask("87 14 1 #")?, "87 1 BUFFER_OK");
+    for _ in 0..48 {
+        assert_eq!(ask("94 10 #")?, "94 1 BUFFER_OK");
+    }
+    assert_eq!(ask("94 10 #")?, "94 1 BUFFER_FULL");
+    assert_eq!(emulator_io(p.sim_link)?.get("ring"), Some(&48.0));
+
+    let reply = command(&rt, &session, &cell, &replies, &pause(11))?;
+    assert!(reply.ok, "{reply:?}");
+    assert!(
+        reply
+            .detail
+            .starts_with("100: OK (the ring was full); 85 1 0: OK; 87 14 0: OK; 87 18 0: OK"),
+        "{reply:?}"
+    );
+    let io = emulator_io(p.sim_link)?;
+    for name in [
+        "GO_FL_PotenciaLaser1",
+        "TdoLaserOn",
+        "TdoPStartStat",
+        "ring",
+    ] {
+        assert_eq!(io.get(name), Some(&0.0), "{name} in the IO table: {io:?}");
+    }
+    assert_eq!(ask("0 #")?, "0 1 ", "the planner's session is still served");
+    rt.block_on(async { session.close().await })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
