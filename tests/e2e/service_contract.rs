@@ -81,7 +81,29 @@ fn undecodable_input_is_counted_and_the_service_keeps_running() -> anyhow::Resul
                     .is_some_and(|v| v >= 1.0)
         },
     )?;
-    let before = metric(&http_get(metrics_port, "/metrics")?, decode_errors).unwrap_or(0.0);
+    // The repeated puts of that loop may still be arriving: count from when the counter
+    // stands still (two reads 300 ms apart agree).
+    let count = || {
+        http_get(metrics_port, "/metrics")
+            .ok()
+            .and_then(|t| metric(&t, decode_errors))
+    };
+    let mut before = 0.0;
+    wait_until(
+        Duration::from_secs(20),
+        "the decode errors to settle",
+        || {
+            let first = count();
+            std::thread::sleep(Duration::from_millis(300));
+            match (first, count()) {
+                (Some(a), Some(b)) if a == b => {
+                    before = a;
+                    true
+                }
+                _ => false,
+            }
+        },
+    )?;
     let garbage: [&[u8]; 4] = [b"", b"\x01", b"\x01\x00\x03truncated", &[0u8; 64]];
     for g in garbage {
         rt.block_on(async { session.put(&key, g.to_vec()).await })
