@@ -7,10 +7,11 @@ use std::io::{Read, Write};
 use std::net::TcpListener;
 use std::time::Duration;
 
-use layerguard_tests::robot::{RobotPorts, robot_emulator, robot_io, stream_job};
+use layerguard_tests::robot::{
+    RobotPorts, robot_emulator, robot_io, stream_job, streamed_emulator,
+};
 use layerguard_tests::{
-    Collected, Proc, Router, bin, emulator_io, emulator_state, free_port, http_get, metric,
-    wait_until,
+    Collected, Proc, Router, bin, emulator_io, emulator_state, http_get, metric, wait_until,
 };
 use layerguard_wire::msg::{CommandReply, Header, Motion, RobotCommand, RobotState, SafeCommand};
 use layerguard_wire::{Cell, encode, now_ns};
@@ -413,12 +414,7 @@ fn a_pause_during_a_streamed_job_empties_the_ring_and_leaves_the_laser_off() -> 
         session,
         cell,
     } = Bus::new("rio8")?;
-    let planner = free_port();
-    let _emu = robot_emulator(
-        &p,
-        dir.path(),
-        &["--planner-port", &planner.to_string(), "--streamed"],
-    )?;
+    let (_emu, planner) = streamed_emulator(&p, dir.path())?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let mut rio = robot_io(&p, &router, "rio8", "", dir.path())?;
 
@@ -483,12 +479,7 @@ fn a_full_ring_refuses_the_forced_output_and_robot_io_cancels_it_first() -> anyh
         session,
         cell,
     } = Bus::new("rio9")?;
-    let planner = free_port();
-    let _emu = robot_emulator(
-        &p,
-        dir.path(),
-        &["--planner-port", &planner.to_string(), "--streamed"],
-    )?;
+    let (_emu, planner) = streamed_emulator(&p, dir.path())?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let _rio = robot_io(&p, &router, "rio9", "", dir.path())?;
     // The planner's session stays open to the end: closing it would run FullReset.

@@ -15,10 +15,8 @@
 
 use std::time::Duration;
 
-use layerguard_tests::robot::{RobotPorts, robot_emulator, robot_io, stream_job};
-use layerguard_tests::{
-    Collected, Router, bin, client_session, emulator_io, free_port, wait_until,
-};
+use layerguard_tests::robot::{RobotPorts, robot_io, stream_job, streamed_emulator};
+use layerguard_tests::{Collected, Router, bin, client_session, emulator_io, wait_until};
 use layerguard_wire::msg::{CommandReply, Header, Motion, RobotCommand, RobotState, SafeCommand};
 use layerguard_wire::{Cell, encode, now_ns};
 
@@ -37,12 +35,7 @@ fn one(run: u64, job: &std::path::Path) -> anyhow::Result<Run> {
     let session = rt.block_on(client_session(&router.endpoint))?;
     let cell = Cell::new("bench")?;
     let p = RobotPorts::free();
-    let planner = free_port();
-    let _emu = robot_emulator(
-        &p,
-        dir.path(),
-        &["--planner-port", &planner.to_string(), "--streamed"],
-    )?;
+    let (_emu, planner) = streamed_emulator(&p, dir.path())?;
     let states = rt.block_on(Collected::<RobotState>::on(&session, cell.robot_state()))?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let _rio = robot_io(&p, &router, "bench", "", dir.path())?;

@@ -53,6 +53,18 @@ pub fn robot_emulator(p: &RobotPorts, dir: &Path, extra: &[&str]) -> anyhow::Res
     Ok(e)
 }
 
+/// The robot emulator holding its built-in print (`--streamed`), with a planner's command
+/// port beside robot-io's; returns it and that port.
+pub fn streamed_emulator(p: &RobotPorts, dir: &Path) -> anyhow::Result<(Proc, u16)> {
+    let planner = free_port();
+    let emu = robot_emulator(
+        p,
+        dir,
+        &["--planner-port", &planner.to_string(), "--streamed"],
+    )?;
+    Ok((emu, planner))
+}
+
 /// robot-io with `extra` appended to its config.
 pub fn robot_io(
     p: &RobotPorts,
