@@ -11,7 +11,8 @@
 #
 # The planner streams the layer of the scene (LAYERGUARD_SCENE, default the bulge) into the
 # robot emulator once robot-io is up, so the planner starts last. Published ports are on 127.0.0.1 only:
-# Grafana 3000, Prometheus 9090, Alertmanager 9093, the alert inbox 9095, the router 7447,
+# Grafana 3000, Prometheus 9090, Alertmanager 9093, the alert inbox 9095, the router 7447
+# (mutual TLS: a client needs a certificate from the `certs` volume's CA),
 # the robot emulator's sim link 5999, the services' /metrics and /health 9101-9106.
 
 x-layerguard: &layerguard
@@ -33,14 +34,29 @@ x-health: &health
   start_period: 30s
 
 services:
+  certs:
+    # The cell's CA and a certificate per service (`layerguard certs`), made once into the
+    # `certs` volume: the bus is mutual TLS and the router's ACL knows each service by its
+    # certificate (deploy/zenoh/router.json5). Kept across `down`/`up`; `down -v` drops it.
+    <<: *layerguard
+    restart: "no"
+    network_mode: none
+    environment:
+      LAYERGUARD_CELL: ${LAYERGUARD_CELL:-cell-1}
+    command: [sh, -c, 'test -f /var/lib/layerguard/certs/ca.pem || exec layerguard certs --out /var/lib/layerguard/certs --cell "$$LAYERGUARD_CELL" --host zenohd']
+    volumes: ["certs:/var/lib/layerguard/certs"]
+
   zenohd:
     <<: *layerguard
     command: [layerguard, router, --zenoh-config, deploy/zenoh/router.json5,
-              --listen, tcp/0.0.0.0:7447]
-    ports: ["127.0.0.1:7447:7447"]
+              --listen, quic/0.0.0.0:7447, --certs, /var/lib/layerguard/certs]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
+    depends_on:
+      certs: {condition: service_completed_successfully}
+    ports: ["127.0.0.1:7447:7447/udp"]
     healthcheck:
       <<: *health
-      test: [CMD, listening, "7447"]
+      test: [CMD, listening, "7447", udp]
 
   robot-emulator:
     <<: *layerguard
@@ -69,9 +85,10 @@ services:
     <<: *layerguard
     command: [layerguard-cleaning, --config, deploy/config/cleaning.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/server.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9104"]
+              --zenoh-config, deploy/zenoh/server.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9104"]
     ports: ["127.0.0.1:9104:9104"]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       zenohd: {condition: service_healthy}
     healthcheck:
@@ -82,9 +99,10 @@ services:
     <<: *layerguard
     command: [layerguard-inspector, --config, deploy/config/inspector.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/server.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9105"]
+              --zenoh-config, deploy/zenoh/server.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9105"]
     ports: ["127.0.0.1:9105:9105"]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       zenohd: {condition: service_healthy}
     healthcheck:
@@ -95,9 +113,10 @@ services:
     <<: *layerguard
     command: [layerguard-alerting, --config, deploy/config/alerting.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/server.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9106"]
+              --zenoh-config, deploy/zenoh/server.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9106"]
     ports: ["127.0.0.1:9106:9106"]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       zenohd: {condition: service_healthy}
     healthcheck:
@@ -108,9 +127,10 @@ services:
     <<: *layerguard
     command: [layerguard-pose-fusion, --config, deploy/config/pose-fusion.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/edge.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9103"]
+              --zenoh-config, deploy/zenoh/edge.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9103"]
     ports: ["127.0.0.1:9103:9103"]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       zenohd: {condition: service_healthy}
     healthcheck:
@@ -121,9 +141,10 @@ services:
     <<: *layerguard
     command: [layerguard-profiler, --config, deploy/compose/config/profiler.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/edge.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9102"]
+              --zenoh-config, deploy/zenoh/edge.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9102"]
     ports: ["127.0.0.1:9102:9102"]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       zenohd: {condition: service_healthy}
       profiler-emulator: {condition: service_healthy}
@@ -135,11 +156,12 @@ services:
     <<: *layerguard
     command: [layerguard-robot-io, --config, deploy/compose/config/robot-io.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/edge.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9101"]
+              --zenoh-config, deploy/zenoh/edge.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9101"]
     ports: ["127.0.0.1:9101:9101"]
     # Last: its connection to the controller starts the print. pose-fusion is healthy only
     # once robot-io publishes the robot state, so it need only have started.
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       robot-emulator: {condition: service_healthy}
       profiler: {condition: service_healthy}
@@ -160,7 +182,8 @@ services:
     restart: "no"
     command: [layerguard, job, send, --raster, "${LAYERGUARD_SCENE:-deploy/sim/bulge.toml}",
               --controller, "robot-emulator:5002", --cell, "${LAYERGUARD_CELL:-cell-1}",
-              --connect, "tcp/zenohd:7447"]
+              --connect, "quic/zenohd:7447", --certs, /var/lib/layerguard/certs]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       robot-io: {condition: service_healthy}
 
@@ -230,5 +253,6 @@ services:
       test: [CMD, wget, -q, -O, /dev/null, "http://127.0.0.1:3000/api/health"]
 
 volumes:
+  certs:
   grafana-data:
   alertmanager-data:

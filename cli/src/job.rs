@@ -70,6 +70,9 @@ pub struct SendArgs {
     /// The cell's Zenoh router (with --cell).
     #[arg(long, value_name = "ENDPOINT", requires = "cell")]
     connect: Option<String>,
+    /// Directory of `layerguard certs`: joins the bus as `planner` over mutual TLS.
+    #[arg(long, value_name = "DIR", requires = "connect")]
+    certs: Option<PathBuf>,
     /// Only read and check the file; print what would be sent.
     #[arg(long)]
     dry_run: bool,
@@ -139,7 +142,7 @@ fn send(args: SendArgs) -> anyhow::Result<ExitCode> {
     rt.block_on(async move {
         let stop = Arc::new(AtomicBool::new(false));
         let _session = match (&args.cell, &args.connect) {
-            (Some(cell), Some(router)) => Some(watch_replies(cell, router, stop.clone()).await?),
+            (Some(cell), Some(router)) => Some(watch_replies(cell, router, args.certs.clone(), stop.clone()).await?),
             _ => None,
         };
         let start = Instant::now();
@@ -220,15 +223,17 @@ async fn settle(
 async fn watch_replies(
     cell: &str,
     router: &str,
+    certs: Option<PathBuf>,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<zenoh::Session> {
     let cell = Cell::new(cell)?;
     let cfg = ZenohConfig {
         mode: ZenohMode::Client,
         connect: vec![router.to_owned()],
+        certs,
         ..ZenohConfig::default()
     };
-    let session = open_session(&cfg).await?;
+    let session = open_session(&cfg, "planner").await?;
     session
         .declare_subscriber(cell.robot_reply())
         .callback(move |_| {

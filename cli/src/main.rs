@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod alert_inbox;
 mod analyze;
 mod calibrate;
+mod certs;
 mod clean;
 mod dataset;
 mod demo;
@@ -44,6 +45,8 @@ enum Command {
     Job(job::Args),
     /// Run a Zenoh router for the cell (what zenohd does).
     Router(router::Args),
+    /// Make the CA and the certificates of the cell's authenticated bus (mutual TLS, ACL).
+    Certs(certs::Args),
     /// Listen for alert webhooks (Alertmanager, Grafana): log them, serve the newest.
     AlertInbox(alert_inbox::Args),
 }
@@ -59,6 +62,7 @@ fn main() -> ExitCode {
         Command::Calibrate(a) => calibrate::run(a),
         Command::Job(a) => job::run(a),
         Command::Router(a) => router::run(a),
+        Command::Certs(a) => certs::run(a),
         Command::AlertInbox(a) => alert_inbox::run(a),
     };
     match result {

@@ -23,6 +23,10 @@ pub struct Args {
     /// A zenoh JSON5 config file, applied before the flags.
     #[arg(long, value_name = "FILE")]
     zenoh_config: Option<PathBuf>,
+    /// Directory of `layerguard certs`: mutual TLS with the certificate `router`; every
+    /// endpoint must then be quic/... (deploy/zenoh/router.json5 holds the ACL).
+    #[arg(long, value_name = "DIR")]
+    certs: Option<PathBuf>,
 }
 
 /// Runs the router until SIGTERM or Ctrl-C.
@@ -40,8 +44,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             connect: args.connect,
             listen: args.listen.clone(),
             multicast_scouting: false,
+            certs: args.certs,
         };
-        let session = open_session(&cfg)
+        let session = open_session(&cfg, "router")
             .await
             .context("cannot start the router")?;
         tracing::info!(

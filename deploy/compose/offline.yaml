@@ -12,6 +12,7 @@ x-offline: &offline
   image: ${LAYERGUARD_IMAGE:-layerguard:offline}
 
 services:
+  certs: *offline
   zenohd: *offline
   robot-emulator: *offline
   profiler-emulator: *offline

@@ -34,15 +34,30 @@ networks:
   analysis: {}
 
 services:
+  certs:
+    # The cell's CA and a certificate per service (`layerguard certs`), made once into the
+    # `certs` volume: the bus is mutual TLS and the router's ACL knows each service by its
+    # certificate (deploy/zenoh/router.json5). Kept across `down`/`up`; `down -v` drops it.
+    <<: *layerguard
+    restart: "no"
+    network_mode: none
+    environment:
+      LAYERGUARD_CELL: ${LAYERGUARD_CELL:-cell-1}
+    command: [sh, -c, 'test -f /var/lib/layerguard/certs/ca.pem || exec layerguard certs --out /var/lib/layerguard/certs --cell "$$LAYERGUARD_CELL" --host zenohd']
+    volumes: ["certs:/var/lib/layerguard/certs"]
+
   # On the analysis server in a real cell; here the one container on both networks.
   zenohd:
     <<: *layerguard
     command: [layerguard, router, --zenoh-config, deploy/zenoh/router.json5,
-              --listen, tcp/0.0.0.0:7447]
+              --listen, quic/0.0.0.0:7447, --certs, /var/lib/layerguard/certs]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
+    depends_on:
+      certs: {condition: service_completed_successfully}
     networks: [edge, analysis]
     healthcheck:
       <<: *health
-      test: [CMD, listening, "7447"]
+      test: [CMD, listening, "7447", udp]
 
   # The edge box.
   robot-emulator:
@@ -71,9 +86,10 @@ services:
     <<: *layerguard
     command: [layerguard-pose-fusion, --config, deploy/config/pose-fusion.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/edge.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9103"]
+              --zenoh-config, deploy/zenoh/edge.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9103"]
     networks: [edge]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       zenohd: {condition: service_healthy}
     healthcheck:
@@ -84,9 +100,10 @@ services:
     <<: *layerguard
     command: [layerguard-profiler, --config, deploy/compose/config/profiler.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/edge.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9102"]
+              --zenoh-config, deploy/zenoh/edge.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9102"]
     networks: [edge]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       zenohd: {condition: service_healthy}
       profiler-emulator: {condition: service_healthy}
@@ -98,10 +115,11 @@ services:
     <<: *layerguard
     command: [layerguard-robot-io, --config, deploy/compose/config/robot-io.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/edge.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9101"]
+              --zenoh-config, deploy/zenoh/edge.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9101"]
     networks: [edge]
     ports: ["127.0.0.1:9101:9101"]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       robot-emulator: {condition: service_healthy}
       profiler: {condition: service_healthy}
@@ -118,10 +136,11 @@ services:
     <<: *layerguard
     command: [layerguard-cleaning, --config, deploy/config/cleaning.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/server.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9104"]
+              --zenoh-config, deploy/zenoh/server.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9104"]
     networks: [analysis]
     ports: ["127.0.0.1:9104:9104"]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       zenohd: {condition: service_healthy}
     healthcheck:
@@ -132,9 +151,10 @@ services:
     <<: *layerguard
     command: [layerguard-inspector, --config, deploy/config/inspector.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/server.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9105"]
+              --zenoh-config, deploy/zenoh/server.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9105"]
     networks: [analysis]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       zenohd: {condition: service_healthy}
     healthcheck:
@@ -145,12 +165,16 @@ services:
     <<: *layerguard
     command: [layerguard-alerting, --config, deploy/config/alerting.toml,
               --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
-              --zenoh-config, deploy/zenoh/server.json5, --connect, "tcp/zenohd:7447",
-              --metrics, "0.0.0.0:9106"]
+              --zenoh-config, deploy/zenoh/server.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9106"]
     networks: [analysis]
     ports: ["127.0.0.1:9106:9106"]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
     depends_on:
       zenohd: {condition: service_healthy}
     healthcheck:
       <<: *health
       test: [CMD, curl, -fsS, -o, /dev/null, "http://127.0.0.1:9106/health"]
+
+volumes:
+  certs:

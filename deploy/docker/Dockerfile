@@ -29,7 +29,7 @@ RUN if ! command -v curl >/dev/null; then \
     fi \
     && useradd --system --user-group --uid 10001 --home-dir /var/lib/layerguard \
         --create-home --shell /usr/sbin/nologin layerguard \
-    && mkdir -p /var/lib/layerguard/archive \
+    && mkdir -p /var/lib/layerguard/archive /var/lib/layerguard/certs \
     && chown -R layerguard:layerguard /var/lib/layerguard
 COPY deploy/docker/listening.sh /usr/local/bin/listening
 COPY deploy/config/ /opt/layerguard/deploy/config/

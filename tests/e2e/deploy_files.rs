@@ -805,7 +805,7 @@ fn the_zenoh_configs_load_and_agree_on_explicit_endpoints_and_the_lease() -> any
     assert_eq!(get(router, "mode")?, "router");
     assert_eq!(
         get(router, "listen/endpoints")?,
-        serde_json::json!(["tcp/0.0.0.0:7447"])
+        serde_json::json!(["quic/0.0.0.0:7447"])
     );
     let lease = get(router, "transport/link/tx/lease")?;
     assert!(
@@ -836,7 +836,7 @@ fn the_zenoh_configs_load_and_agree_on_explicit_endpoints_and_the_lease() -> any
             eps.len() == 1
                 && eps[0]
                     .as_str()
-                    .is_some_and(|e| e.starts_with("tcp/") && e.ends_with(":7447")),
+                    .is_some_and(|e| e.starts_with("quic/") && e.ends_with(":7447")),
             "{file}: one explicit router endpoint: {eps:?}"
         );
         assert_eq!(
@@ -865,12 +865,20 @@ async fn the_zenoh_configs_drop_a_message_over_their_bound_and_the_bus_goes_on()
 -> anyhow::Result<()> {
     use std::time::Duration;
     use zenoh::qos::CongestionControl;
-    let open = |file: &str, key: &'static str, endpoint: String| {
+    // The production bus: the router's ACL and mutual TLS (QUIC). The edge side publishes
+    // as cleaning on its output key, the server side subscribes as the inspector.
+    let dir = tempfile::tempdir()?;
+    layerguard_tests::make_certs(dir.path(), "bound")?;
+    let open = |file: &str, key: &'static str, endpoint: String, identity: &'static str| {
         let file = path(file);
+        let certs = dir.path().to_path_buf();
         async move {
             let mut c = zenoh::Config::from_file(&file).map_err(|e| anyhow::anyhow!("{e}"))?;
             c.insert_json5(key, &format!("[\"{endpoint}\"]"))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
+            for (k, v) in layerguard_runtime::net::tls_keys(&certs, identity)? {
+                c.insert_json5(k, &v).map_err(|e| anyhow::anyhow!("{k}: {e}"))?;
+            }
             let bound = c
                 .get_json("transport/link/rx/max_message_size")
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -883,11 +891,11 @@ async fn the_zenoh_configs_drop_a_message_over_their_bound_and_the_bus_goes_on()
             zenoh::open(c).await.map_err(|e| anyhow::anyhow!("{e}"))
         }
     };
-    let ep = format!("tcp/127.0.0.1:{}", free_port());
-    let _router = open("deploy/zenoh/router.json5", "listen/endpoints", ep.clone()).await?;
-    let edge = open("deploy/zenoh/edge.json5", "connect/endpoints", ep.clone()).await?;
-    let server = open("deploy/zenoh/server.json5", "connect/endpoints", ep).await?;
-    let key = "layerguard/test/bound";
+    let ep = format!("quic/127.0.0.1:{}", free_port());
+    let _router = open("deploy/zenoh/router.json5", "listen/endpoints", ep.clone(), "router").await?;
+    let edge = open("deploy/zenoh/edge.json5", "connect/endpoints", ep.clone(), "cleaning").await?;
+    let server = open("deploy/zenoh/server.json5", "connect/endpoints", ep, "inspector").await?;
+    let key = "layerguard/bound/cloud/segmented";
     let sub = server
         .declare_subscriber(key)
         .await
@@ -963,7 +971,7 @@ fn the_systemd_units_verify_and_point_at_shipped_configs() -> anyhow::Result<()>
         assert_eq!(exec.len(), 1, "{name}: one ExecStart");
         let zenoh = if EDGE.contains(s) { "edge" } else { "server" };
         let want = format!(
-            "/usr/local/bin/layerguard-{s} --config /etc/layerguard/%i/{s}.toml --cell %i --mode client --zenoh-config /etc/layerguard/zenoh/{zenoh}.json5"
+            "/usr/local/bin/layerguard-{s} --config /etc/layerguard/%i/{s}.toml --cell %i --mode client --zenoh-config /etc/layerguard/zenoh/{zenoh}.json5 --certs /etc/layerguard/certs"
         );
         assert_eq!(exec[0], want, "{name}");
         assert!(path(&format!("deploy/config/{s}.toml")).is_file());
@@ -972,6 +980,7 @@ fn the_systemd_units_verify_and_point_at_shipped_configs() -> anyhow::Result<()>
     }
     let router = std::fs::read_to_string(dir.join("layerguard-router.service"))?;
     assert!(router.contains("--zenoh-config /etc/layerguard/zenoh/router.json5"));
+    assert!(router.contains("--listen quic/0.0.0.0:7447 --certs /etc/layerguard/certs"));
     units.push(("layerguard-router.service".into(), router));
     for (name, unit) in &units {
         assert_eq!(unit_key(unit, "User"), ["layerguard"], "{name}");
@@ -1116,8 +1125,13 @@ fn the_compose_files_agree_with_deploy_and_prometheus() -> anyhow::Result<()> {
                 );
                 assert_eq!(
                     flag(cmd, "--connect"),
-                    Some("tcp/zenohd:7447"),
+                    Some("quic/zenohd:7447"),
                     "{file} {name}"
+                );
+                assert_eq!(
+                    flag(cmd, "--certs"),
+                    Some("/var/lib/layerguard/certs"),
+                    "{file} {name}: mutual TLS"
                 );
                 let port = flag(cmd, "--metrics")
                     .and_then(|m| m.rsplit(':').next())
@@ -1144,6 +1158,11 @@ fn the_compose_files_agree_with_deploy_and_prometheus() -> anyhow::Result<()> {
     let two = yaml("deploy/compose/two-host.yaml")?;
     for (name, svc) in two["services"].as_mapping().context("services")? {
         let name = name.as_str().unwrap_or_default();
+        if name == "certs" {
+            // Makes the certificates into their volume: on no network at all.
+            assert_eq!(svc["network_mode"].as_str(), Some("none"), "two-host.yaml certs");
+            continue;
+        }
         let nets: Vec<&str> = seq(&svc["networks"], "networks")?
             .iter()
             .filter_map(Yaml::as_str)

@@ -70,7 +70,7 @@ fn a_recorded_capture_replays_the_same_profiles_and_a_silent_sensor_is_unhealthy
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
-    let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
+    let session = rt.block_on(layerguard_tests::client_session(&router))?;
     let live = rt.block_on(Collected::<Profile>::on(
         &session,
         Cell::new("cap1")?.profile(),
@@ -200,7 +200,7 @@ fn an_overloaded_cleaning_service_drops_whole_windows_and_counts_them() -> anyho
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
-    let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
+    let session = rt.block_on(layerguard_tests::client_session(&router))?;
     let out = rt.block_on(Collected::<SegmentedWindow>::on(
         &session,
         cell.cloud_segmented(),

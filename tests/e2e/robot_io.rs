@@ -34,7 +34,7 @@ impl Bus {
         let rt = tokio::runtime::Builder::new_multi_thread()
             .enable_all()
             .build()?;
-        let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
+        let session = rt.block_on(layerguard_tests::client_session(&router))?;
         Ok(Self {
             dir,
             router,
@@ -261,7 +261,7 @@ fn a_garbage_reply_is_an_error_and_never_acknowledged() -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
-    let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
+    let session = rt.block_on(layerguard_tests::client_session(&router))?;
     let cell = Cell::new("rio3")?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let mut rio = robot_io(&p, &router, "rio3", "", dir.path())?;

@@ -63,7 +63,7 @@ fn undecodable_input_is_counted_and_the_service_keeps_running() -> anyhow::Resul
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
-    let session = rt.block_on(layerguard_tests::client_session(&router.endpoint))?;
+    let session = rt.block_on(layerguard_tests::client_session(&router))?;
     let key = cell.cloud_workpiece();
     let decode_errors = "layerguard_cleaning_decode_errors_total{topic=\"cloud_workpiece\"}";
     let received = "layerguard_cleaning_points_in_total";

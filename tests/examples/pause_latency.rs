@@ -32,7 +32,7 @@ fn one(run: u64, job: &std::path::Path) -> anyhow::Result<Run> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
-    let session = rt.block_on(client_session(&router.endpoint))?;
+    let session = rt.block_on(client_session(&router))?;
     let cell = Cell::new("bench")?;
     let p = RobotPorts::free();
     let (_emu, planner) = streamed_emulator(&p, dir.path())?;

@@ -286,36 +286,87 @@ impl<M: layerguard_wire::Message + Clone + Send + 'static> Collected<M> {
 pub struct Router {
     /// The process.
     pub proc: Proc,
-    /// Its endpoint, `tcp/127.0.0.1:<port>`.
+    /// Its endpoint, `tcp/127.0.0.1:<port>` (or `quic/...` with certificates).
     pub endpoint: String,
+    /// The `layerguard certs` directory of a secure router: its clients need one of them.
+    pub certs: Option<PathBuf>,
 }
 
 impl Router {
-    /// Starts a router and waits until it accepts TCP connections.
+    /// Starts a plain router (no ACL) and waits until it accepts TCP connections.
     pub fn start(log_dir: &Path) -> anyhow::Result<Self> {
+        Self::launch(log_dir, None)
+    }
+
+    /// Starts the production router: deploy/zenoh/router.json5 (its ACL), mutual TLS with
+    /// the certificates of `certs` (made by `layerguard certs`).
+    pub fn start_secure(log_dir: &Path, certs: &Path) -> anyhow::Result<Self> {
+        Self::launch(log_dir, Some(certs.to_path_buf()))
+    }
+
+    fn launch(log_dir: &Path, certs: Option<PathBuf>) -> anyhow::Result<Self> {
         let port = free_port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        let proc = Proc::start(
-            "router",
-            &bin("layerguard"),
-            &["router".into(), "--listen".into(), endpoint.clone()],
-            log_dir,
-        )?;
-        wait_until(Duration::from_secs(20), "the router to listen", || {
-            TcpStream::connect(("127.0.0.1", port)).is_ok()
+        let scheme = if certs.is_some() { "quic" } else { "tcp" };
+        let endpoint = format!("{scheme}/127.0.0.1:{port}");
+        let mut args = vec!["router".to_string(), "--listen".into(), endpoint.clone()];
+        if let Some(dir) = &certs {
+            let config = workspace_root().join("deploy/zenoh/router.json5");
+            args.extend(["--zenoh-config".into(), config.display().to_string()]);
+            args.extend(["--certs".into(), dir.display().to_string()]);
+        }
+        let proc = Proc::start("router", &bin("layerguard"), &args, log_dir)?;
+        wait_until(Duration::from_secs(20), "the router to listen", || match &certs {
+            Some(_) => layerguard_runtime::net::udp_port_bound(port),
+            None => TcpStream::connect(("127.0.0.1", port)).is_ok(),
         })?;
-        Ok(Self { proc, endpoint })
+        Ok(Self {
+            proc,
+            endpoint,
+            certs,
+        })
+    }
+
+    /// The flags a client of this router adds: `--certs DIR` for a secure one.
+    pub fn cert_args(&self) -> Vec<String> {
+        match &self.certs {
+            Some(dir) => vec!["--certs".into(), dir.display().to_string()],
+            None => Vec::new(),
+        }
     }
 }
 
-/// A client Zenoh session to `endpoint` for a test to publish and subscribe with.
-pub async fn client_session(endpoint: &str) -> anyhow::Result<zenoh::Session> {
+/// `layerguard certs --out DIR --cell CELL`: a CA and every party's certificate.
+pub fn make_certs(dir: &Path, cell: &str) -> anyhow::Result<()> {
+    let out = std::process::Command::new(bin("layerguard"))
+        .args(["certs", "--out", &dir.display().to_string(), "--cell", cell])
+        .output()?;
+    anyhow::ensure!(
+        out.status.success(),
+        "layerguard certs: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Ok(())
+}
+
+/// A client Zenoh session to `router` for a test to publish and subscribe with: plain, or
+/// as the `observer` (read-only) on a secure router.
+pub async fn client_session(router: &Router) -> anyhow::Result<zenoh::Session> {
+    session_as(&router.endpoint, router.certs.as_deref(), "observer").await
+}
+
+/// A client Zenoh session to `endpoint`, with the certificate `identity` of `certs` if given.
+pub async fn session_as(
+    endpoint: &str,
+    certs: Option<&Path>,
+    identity: &str,
+) -> anyhow::Result<zenoh::Session> {
     let cfg = layerguard_runtime::ZenohConfig {
         mode: layerguard_runtime::config::ZenohMode::Client,
         connect: vec![endpoint.to_owned()],
+        certs: certs.map(Path::to_path_buf),
         ..layerguard_runtime::ZenohConfig::default()
     };
-    layerguard_runtime::open_session(&cfg).await
+    layerguard_runtime::open_session(&cfg, identity).await
 }
 
 /// Service `layerguard-<name>` for `cell` with `config`, a client of `router`, once its
@@ -343,7 +394,10 @@ pub fn service(
             "--metrics",
             &format!("127.0.0.1:{metrics}"),
         ]
-        .map(str::to_string),
+        .map(str::to_string)
+        .into_iter()
+        .chain(router.cert_args())
+        .collect::<Vec<_>>(),
         dir,
     )?;
     wait_until(Duration::from_secs(20), "the service's metrics", || {

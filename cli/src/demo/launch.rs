@@ -59,6 +59,8 @@ pub struct ProcessSpec {
 pub enum Ready {
     /// A TCP connect to this address succeeds.
     Tcp(String),
+    /// A UDP socket is bound to this port (a QUIC router).
+    Udp(u16),
     /// `GET http://<this>` answers (any status).
     Http(String),
 }
@@ -152,6 +154,7 @@ pub fn start(
 fn wait_ready(r: &mut Running, ready: &Ready, timeout: Duration) -> anyhow::Result<()> {
     let (addr, http) = match ready {
         Ready::Tcp(a) => (a.clone(), None),
+        Ready::Udp(port) => (format!("udp port {port}"), None),
         Ready::Http(url) => {
             let (a, path) = url
                 .split_once('/')
@@ -171,9 +174,10 @@ fn wait_ready(r: &mut Running, ready: &Ready, timeout: Duration) -> anyhow::Resu
                 r.name
             );
         }
-        let up = match &http {
-            None => TcpStream::connect(&addr).is_ok(),
-            Some(path) => crate::http_get(&addr, path).is_ok(),
+        let up = match (ready, &http) {
+            (Ready::Udp(port), _) => layerguard_runtime::net::udp_port_bound(*port),
+            (_, None) => TcpStream::connect(&addr).is_ok(),
+            (_, Some(path)) => crate::http_get(&addr, path).is_ok(),
         };
         if up {
             return Ok(());
@@ -254,6 +258,12 @@ mod tests {
             10,
             "router, two emulators, six services, the planner"
         );
+        // Every process on the bus joins it over mutual TLS (the ACL refuses a plain one).
+        assert!(f.router.starts_with("quic/"), "{}", f.router);
+        for p in f.processes.iter().filter(|p| p.args.iter().any(|a| a == "{router}")) {
+            let certs = p.args.windows(2).any(|w| w[0] == "--certs" && w[1] == "{certs}");
+            assert!(certs, "{} joins the bus without --certs {{certs}}", p.name);
+        }
         // Only the planner ends by itself.
         let ends: Vec<&str> = f
             .processes

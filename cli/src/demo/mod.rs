@@ -151,11 +151,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let cell = Cell::new(&launch.cell)?;
     let timeout = Duration::from_secs_f64(args.timeout_s.unwrap_or(launch.timeout_s));
+    // A fresh CA for every run: the demo's bus is authenticated like a production cell's.
+    let certs = out.join("certs");
+    if certs.exists() {
+        std::fs::remove_dir_all(&certs)
+            .with_context(|| format!("cannot remove the old {}", certs.display()))?;
+    }
+    crate::certs::write_all(&certs, &cell, &["localhost".into(), "127.0.0.1".into()], 2, false)?;
     let vars = BTreeMap::from([
         ("cell", launch.cell.clone()),
         ("router", launch.router.clone()),
         ("scene", scene_path.display().to_string()),
         ("out", out.display().to_string()),
+        ("certs", certs.display().to_string()),
     ]);
 
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -195,6 +203,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             if session.is_none() && spec.name == "router" {
                 session = Some(rt.block_on(watch_cell(
                     &launch.router,
+                    // A launch file may choose plain TCP (no ACL): then no certificate.
+                    launch.router.starts_with("quic/").then_some(certs.as_path()),
                     &cell,
                     observed.clone(),
                     model.clone(),
@@ -270,6 +280,7 @@ fn line_model(root: &Path, launch: &LaunchFile, scene_path: &Path) -> anyhow::Re
 /// Subscribes to what the summary needs.
 async fn watch_cell(
     router: &str,
+    certs: Option<&Path>,
     cell: &Cell,
     obs: Shared,
     model: Arc<LineModel>,
@@ -277,9 +288,10 @@ async fn watch_cell(
     let cfg = ZenohConfig {
         mode: ZenohMode::Client,
         connect: vec![router.to_owned()],
+        certs: certs.map(Path::to_path_buf),
         ..ZenohConfig::default()
     };
-    let session = open_session(&cfg).await?;
+    let session = open_session(&cfg, "observer").await?;
     let err = |e: zenoh::Error| anyhow::anyhow!("demo subscription: {e}");
     let (o, m) = (obs.clone(), model.clone());
     session

@@ -11,6 +11,8 @@
 //! connect = ["tcp/10.0.0.2:7447"]
 //! listen = []
 //! multicast_scouting = false
+//! certs = "/etc/layerguard/certs"     # optional: mutual TLS with the certificates of
+//!                                     # `layerguard certs` (endpoints then quic/...)
 //! ```
 
 use std::net::SocketAddr;
@@ -37,6 +39,10 @@ pub struct CommonArgs {
     /// Zenoh JSON5 config file (overrides `runtime.zenoh.config`).
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
+    /// Directory of `layerguard certs`: mutual TLS with this service's certificate
+    /// (overrides `runtime.zenoh.certs`; every endpoint must then be quic/...).
+    #[arg(long, value_name = "DIR")]
+    pub certs: Option<PathBuf>,
     /// Zenoh mode: peer, client or router (overrides `runtime.zenoh.mode`).
     #[arg(long)]
     pub mode: Option<ZenohMode>,
@@ -82,6 +88,12 @@ pub struct ZenohConfig {
     pub listen: Vec<String>,
     /// Multicast scouting; default off (it does not cross Docker networks; be explicit).
     pub multicast_scouting: bool,
+    /// Directory written by `layerguard certs`; default none. With it the session speaks
+    /// mutual TLS: `ca.pem` is the only trusted root, `<identity>.pem` and `<identity>.key`
+    /// are its own certificate (the router's ACL knows it by the certificate's common name),
+    /// and a plain `tcp/` endpoint is refused. Without it, `tcp/` endpoints are used as given
+    /// and a warning says the bus is unauthenticated.
+    pub certs: Option<PathBuf>,
 }
 
 impl Default for ZenohConfig {
@@ -92,6 +104,7 @@ impl Default for ZenohConfig {
             connect: Vec::new(),
             listen: Vec::new(),
             multicast_scouting: false,
+            certs: None,
         }
     }
 }
@@ -135,6 +148,9 @@ impl RuntimeConfig {
         }
         if let Some(mode) = args.mode {
             self.zenoh.mode = mode;
+        }
+        if let Some(dir) = &args.certs {
+            self.zenoh.certs = Some(dir.clone());
         }
         if let Some(addr) = args.metrics {
             self.metrics = addr;

@@ -8,6 +8,7 @@
 
 use std::collections::VecDeque;
 use std::marker::PhantomData;
+use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -20,6 +21,7 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::{Config, Session};
 
+use crate::config::ZenohMode;
 use crate::{Metrics, ZenohConfig};
 
 /// The largest message a session takes, reassembled (`transport.link.rx.max_message_size`,
@@ -28,8 +30,9 @@ pub const MAX_MESSAGE_BYTES: usize = 32 << 20;
 const ZENOH_DEFAULT_MAX_MESSAGE: usize = 1 << 30;
 
 /// Opens a Zenoh session as `cfg` says, with messages bounded to [`MAX_MESSAGE_BYTES`]
-/// unless its config file sets a bound of its own.
-pub async fn open_session(cfg: &ZenohConfig) -> anyhow::Result<Session> {
+/// unless its config file sets a bound of its own. `identity` names this end's certificate
+/// in `cfg.certs` (a service's name, `router`, `planner`, `observer`): see [`tls_keys`].
+pub async fn open_session(cfg: &ZenohConfig, identity: &str) -> anyhow::Result<Session> {
     let mut config = match &cfg.config {
         Some(file) => Config::from_file(file)
             .map_err(|e| anyhow::anyhow!("{e}"))
@@ -54,6 +57,44 @@ pub async fn open_session(cfg: &ZenohConfig) -> anyhow::Result<Session> {
         "scouting/multicast/enabled",
         cfg.multicast_scouting.to_string(),
     )?;
+    // The endpoints the session will use: the flags', or else the file's.
+    let mut endpoints = Vec::new();
+    let keys: &[&str] = match cfg.mode {
+        ZenohMode::Client => &["connect/endpoints"], // a client does not listen
+        _ => &["connect/endpoints", "listen/endpoints"],
+    };
+    for key in keys {
+        // A list, or one list per mode (zenoh's mode-dependent form).
+        let value: serde_json::Value =
+            serde_json::from_str(&config.get_json(key).unwrap_or_default()).unwrap_or_default();
+        let list = match value {
+            serde_json::Value::Object(mut modes) => modes.remove(cfg.mode.as_str()),
+            v => Some(v),
+        };
+        endpoints.extend(list.and_then(|l| serde_json::from_value::<Vec<String>>(l).ok()).unwrap_or_default());
+    }
+    match &cfg.certs {
+        Some(dir) => {
+            if let Some(plain) = endpoints.iter().find(|e| !e.starts_with("quic/")) {
+                anyhow::bail!(
+                    "endpoint {plain}: with certificates ({}) every endpoint must be quic/...",
+                    dir.display()
+                );
+            }
+            for (key, value) in tls_keys(dir, identity)? {
+                set(&mut config, key, value)?;
+            }
+        }
+        None => {
+            if let Some(plain) = endpoints.iter().find(|e| e.starts_with("tcp/")) {
+                tracing::warn!(
+                    "Plain TCP ({plain}): the bus is neither authenticated nor encrypted, and a \
+                     router with the ACL refuses this session everything. Give --certs DIR \
+                     (layerguard certs) and quic/ endpoints outside a test."
+                );
+            }
+        }
+    }
     // zenoh's own default bound on one message is 1 GiB; a file that sets another keeps it.
     let rx = "transport/link/rx/max_message_size";
     if config
@@ -71,6 +112,49 @@ pub async fn open_session(cfg: &ZenohConfig) -> anyhow::Result<Session> {
                 cfg.connect, cfg.listen
             )
         })
+}
+
+/// The zenoh TLS settings of `identity` from a `layerguard certs` directory: `ca.pem` the
+/// only root, `<identity>.pem` and `.key` presented on connect and on listen, client
+/// certificates required (mutual TLS), the router's name checked against its certificate.
+/// Missing files are an error here, not a handshake failure later.
+pub fn tls_keys(dir: &Path, identity: &str) -> anyhow::Result<Vec<(&'static str, String)>> {
+    let file = |name: String| {
+        let p = dir.join(&name);
+        anyhow::ensure!(
+            p.is_file(),
+            "{} is missing: make the certificates with `layerguard certs --out {}`",
+            p.display(),
+            dir.display()
+        );
+        Ok(serde_json::Value::String(p.display().to_string()).to_string())
+    };
+    let (cert, key) = (file(format!("{identity}.pem"))?, file(format!("{identity}.key"))?);
+    Ok(vec![
+        ("transport/link/tls/root_ca_certificate", file("ca.pem".into())?),
+        ("transport/link/tls/connect_certificate", cert.clone()),
+        ("transport/link/tls/connect_private_key", key.clone()),
+        ("transport/link/tls/listen_certificate", cert),
+        ("transport/link/tls/listen_private_key", key),
+        ("transport/link/tls/enable_mtls", "true".into()),
+        ("transport/link/tls/verify_name_on_connect", "true".into()),
+    ])
+}
+
+/// True when a UDP socket of this machine is bound to `port` (read from /proc/net/udp and
+/// udp6, without sending anything): how a launcher sees that a QUIC router is up, since
+/// there is nothing to connect to.
+pub fn udp_port_bound(port: u16) -> bool {
+    let hex = format!(":{port:04X}");
+    ["/proc/net/udp", "/proc/net/udp6"].iter().any(|file| {
+        std::fs::read_to_string(file).is_ok_and(|text| {
+            text.lines().skip(1).any(|line| {
+                line.split_whitespace()
+                    .nth(1)
+                    .is_some_and(|local| local.ends_with(&hex))
+            })
+        })
+    })
 }
 
 struct Queue {

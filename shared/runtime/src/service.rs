@@ -110,7 +110,7 @@ where
             health.clone(),
             shutdown.clone(),
         ));
-        let session = net::open_session(&rc.zenoh).await?;
+        let session = net::open_session(&rc.zenoh, name).await?;
         let token = session
             .liveliness()
             .declare_token(cell.health(name))
