@@ -103,7 +103,11 @@ pub fn write_all(
     };
     let ca = Issuer::new(ca_params, key);
     for party in PARTIES {
-        let names = if party == "router" { hosts.to_vec() } else { vec![party.to_owned()] };
+        let names = if party == "router" {
+            hosts.to_vec()
+        } else {
+            vec![party.to_owned()]
+        };
         let mut params = CertificateParams::new(names)?;
         params.distinguished_name.push(DnType::CommonName, party);
         params
@@ -118,8 +122,16 @@ pub fn write_all(
         set_validity(&mut params, days);
         let key = KeyPair::generate()?;
         let cert = params.signed_by(&key, &ca)?;
-        write(&dir.join(format!("{party}.pem")), cert.pem().as_bytes(), 0o644)?;
-        write(&dir.join(format!("{party}.key")), key.serialize_pem().as_bytes(), 0o600)?;
+        write(
+            &dir.join(format!("{party}.pem")),
+            cert.pem().as_bytes(),
+            0o644,
+        )?;
+        write(
+            &dir.join(format!("{party}.key")),
+            key.serialize_pem().as_bytes(),
+            0o600,
+        )?;
     }
     Ok(())
 }
@@ -200,8 +212,14 @@ mod tests {
         assert!(err.to_string().contains("exists"), "{err}");
         write_all(dir.path(), &cell, &[], 10, true).unwrap();
         assert_eq!(fs::read_to_string(dir.path().join("ca.pem")).unwrap(), ca);
-        assert_ne!(fs::read_to_string(dir.path().join("robot-io.pem")).unwrap(), robot);
+        assert_ne!(
+            fs::read_to_string(dir.path().join("robot-io.pem")).unwrap(),
+            robot
+        );
         let mode = fs::metadata(dir.path().join("alerting.key")).unwrap();
-        assert_eq!(std::os::unix::fs::PermissionsExt::mode(&mode.permissions()) & 0o777, 0o600);
+        assert_eq!(
+            std::os::unix::fs::PermissionsExt::mode(&mode.permissions()) & 0o777,
+            0o600
+        );
     }
 }

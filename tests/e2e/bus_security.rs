@@ -137,6 +137,48 @@ fn tokens(rt: &tokio::runtime::Runtime, session: &zenoh::Session, cell: &Cell) -
     })
 }
 
+/// The keys of every sample on `keys` whose payload starts with `spoofed `.
+struct Seen {
+    keys: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+impl Seen {
+    fn on(
+        rt: &tokio::runtime::Runtime,
+        session: &zenoh::Session,
+        keys: &str,
+    ) -> anyhow::Result<Self> {
+        let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let s = seen.clone();
+        let subscriber = rt
+            .block_on(async {
+                session
+                    .declare_subscriber(keys)
+                    .callback(move |sample| {
+                        if sample.payload().to_bytes().starts_with(b"spoofed ") {
+                            if let Ok(mut v) = s.lock() {
+                                let key = sample.key_expr().as_str().to_owned();
+                                if !v.contains(&key) {
+                                    v.push(key);
+                                }
+                            }
+                        }
+                    })
+                    .await
+            })
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(Self {
+            keys: seen,
+            _subscriber: subscriber,
+        })
+    }
+
+    fn spoofed(&self) -> Vec<String> {
+        self.keys.lock().map(|v| v.clone()).unwrap_or_default()
+    }
+}
+
 struct Cellside {
     dir: tempfile::TempDir,
     certs: PathBuf,
@@ -202,7 +244,10 @@ fn the_bus_refuses_outsiders_and_wrong_certificates_and_carries_the_real_pause()
     for (who, what) in [
         (Credential::None, "no client certificate"),
         (Credential::PlainTcp, "plain TCP"),
-        (Credential::Cert(&rogue, "alerting"), "alerting's name from another CA"),
+        (
+            Credential::Cert(&rogue, "alerting"),
+            "alerting's name from another CA",
+        ),
     ] {
         let line = run(outsider(&router, &certs, who, &command(7), 1.0))?;
         assert!(line.starts_with("refused"), "{what}: {line}");
@@ -211,23 +256,91 @@ fn the_bus_refuses_outsiders_and_wrong_certificates_and_carries_the_real_pause()
     // 2. A valid certificate of the wrong service: a spoofed pause, a spoofed state saying
     //    the laser is off, a spoofed liveliness token. All refused by the ACL.
     let cleaning = Credential::Cert(&certs, "cleaning");
-    assert_eq!(run(outsider(&router, &certs, cleaning, &command(42), 2.0))?, "opened");
-    let state = vec!["put".into(), cell.robot_state(), hex(&encode(&spoofed_state(4_242_424_242)))];
-    assert_eq!(run(outsider(&router, &certs, cleaning, &state, 2.0))?, "opened");
+    assert_eq!(
+        run(outsider(&router, &certs, cleaning, &command(42), 2.0))?,
+        "opened"
+    );
+    let state = vec![
+        "put".into(),
+        cell.robot_state(),
+        hex(&encode(&spoofed_state(4_242_424_242))),
+    ];
+    assert_eq!(
+        run(outsider(&router, &certs, cleaning, &state, 2.0))?,
+        "opened"
+    );
     let token = vec!["token".into(), cell.health("inspector")];
     let (mut held, line) = start(outsider(&router, &certs, cleaning, &token, 3.0))?;
     assert_eq!(line, "opened");
     std::thread::sleep(Duration::from_millis(1500));
     let seen = tokens(&rt, &session, &cell);
     held.wait()?;
-    assert!(!seen.contains(&"inspector".to_owned()), "cleaning's spoofed token: {seen:?}");
+    assert!(
+        !seen.contains(&"inspector".to_owned()),
+        "cleaning's spoofed token: {seen:?}"
+    );
+    // Every other output of another service, from cleaning's certificate: a reply that
+    // would stop alerting's retries, a report that would hide a silent inspector, an alert,
+    // robot-io's outputs. None reaches a subscriber (the observer sees every key).
+    let seen = Seen::on(&rt, &session, "layerguard/sec/**")?;
+    for key in [
+        cell.robot_reply(),
+        cell.defect_report(),
+        cell.alerts(),
+        cell.robot_state(),
+        cell.robot_command(),
+        cell.profile(),
+        cell.cloud_workpiece(),
+    ] {
+        let marker = hex(format!("spoofed {key}").as_bytes());
+        let put = vec!["put".into(), key.clone(), marker];
+        assert_eq!(
+            run(outsider(&router, &certs, cleaning, &put, 1.0))?,
+            "opened"
+        );
+    }
+    // cleaning's own output does go through: the sweep above was heard.
+    let own = cell.cloud_segmented();
+    let put = vec![
+        "put".into(),
+        own.clone(),
+        hex(format!("spoofed {own}").as_bytes()),
+    ];
+    assert_eq!(
+        run(outsider(&router, &certs, cleaning, &put, 1.0))?,
+        "opened"
+    );
+    wait_until(Duration::from_secs(5), "cleaning's own output", || {
+        seen.spoofed().contains(&own)
+    })?;
+    assert_eq!(
+        seen.spoofed(),
+        vec![own],
+        "only cleaning's own key got through"
+    );
     let m = http_get(p.metrics, "/metrics")?;
-    let received = metric(&m, "layerguard_robot_io_received_messages_total{topic=\"robot_command\"}");
-    assert!(received.unwrap_or(0.0) == 0.0, "robot-io received a spoofed command: {received:?}");
-    assert!(replies.all().iter().all(|r| r.command_id != 42), "{:?}", replies.all());
-    assert!(states.all().iter().all(|s| s.header.seq != 4_242_424_242), "a spoofed state");
+    let received = metric(
+        &m,
+        "layerguard_robot_io_received_messages_total{topic=\"robot_command\"}",
+    );
+    assert!(
+        received.unwrap_or(0.0) == 0.0,
+        "robot-io received a spoofed command: {received:?}"
+    );
+    assert!(
+        replies.all().iter().all(|r| r.command_id != 42),
+        "{:?}",
+        replies.all()
+    );
+    assert!(
+        states.all().iter().all(|s| s.header.seq != 4_242_424_242),
+        "a spoofed state"
+    );
     let e = emulator_state(p.sim_link)?;
-    assert!(e.moving && e.laser_on && e.laser_power > 0.0, "still printing: {e:?}");
+    assert!(
+        e.moving && e.laser_on && e.laser_power > 0.0,
+        "still printing: {e:?}"
+    );
 
     // 3. The same attempts with the right certificates go through: the refusals above are
     //    the ACL's. The inspector's token is seen; robot-io's state is delivered; alerting's
@@ -240,16 +353,34 @@ fn the_bus_refuses_outsiders_and_wrong_certificates_and_carries_the_real_pause()
     })?;
     held.wait()?;
     let robot = Credential::Cert(&certs, "robot-io");
-    let state = vec!["put".into(), cell.robot_state(), hex(&encode(&spoofed_state(4_242_424_243)))];
-    assert_eq!(run(outsider(&router, &certs, robot, &state, 1.5))?, "opened");
-    assert!(states.all().iter().any(|s| s.header.seq == 4_242_424_243), "robot-io's certificate");
+    let state = vec![
+        "put".into(),
+        cell.robot_state(),
+        hex(&encode(&spoofed_state(4_242_424_243))),
+    ];
+    assert_eq!(
+        run(outsider(&router, &certs, robot, &state, 1.5))?,
+        "opened"
+    );
+    assert!(
+        states.all().iter().any(|s| s.header.seq == 4_242_424_243),
+        "robot-io's certificate"
+    );
     let alerting = Credential::Cert(&certs, "alerting");
-    assert_eq!(run(outsider(&router, &certs, alerting, &command(43), 2.0))?, "opened");
-    wait_until(Duration::from_secs(10), "the reply to alerting's pause", || {
-        replies.all().iter().any(|r| r.command_id == 43 && r.ok)
-    })?;
+    assert_eq!(
+        run(outsider(&router, &certs, alerting, &command(43), 2.0))?,
+        "opened"
+    );
+    wait_until(
+        Duration::from_secs(10),
+        "the reply to alerting's pause",
+        || replies.all().iter().any(|r| r.command_id == 43 && r.ok),
+    )?;
     let e = emulator_state(p.sim_link)?;
-    assert!(!e.moving && !e.laser_on && e.laser_power == 0.0, "paused: {e:?}");
+    assert!(
+        !e.moving && !e.laser_on && e.laser_power == 0.0,
+        "paused: {e:?}"
+    );
     Ok(())
 }
 
@@ -259,19 +390,39 @@ fn a_service_with_certificates_refuses_a_plain_endpoint_and_a_missing_file() -> 
     let certs = dir.path().join("certs");
     make_certs(&certs, CELL)?;
     let out = Command::new(layerguard_tests::bin("layerguard-cleaning"))
-        .args(["--cell", CELL, "--mode", "client", "--connect", "tcp/127.0.0.1:1"])
+        .args([
+            "--cell",
+            CELL,
+            "--mode",
+            "client",
+            "--connect",
+            "tcp/127.0.0.1:1",
+        ])
         .arg("--certs")
         .arg(&certs)
         .output()?;
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("must be quic/"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("must be quic/"),
+        "{err}"
+    );
     std::fs::remove_file(certs.join("cleaning.key"))?;
     let out = Command::new(layerguard_tests::bin("layerguard-cleaning"))
-        .args(["--cell", CELL, "--mode", "client", "--connect", "quic/127.0.0.1:1"])
+        .args([
+            "--cell",
+            CELL,
+            "--mode",
+            "client",
+            "--connect",
+            "quic/127.0.0.1:1",
+        ])
         .arg("--certs")
         .arg(&certs)
         .output()?;
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("cleaning.key is missing"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("cleaning.key is missing"),
+        "{err}"
+    );
     Ok(())
 }

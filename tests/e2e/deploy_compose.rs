@@ -29,8 +29,8 @@ const PROFILER: u16 = 9102;
 const ALERTING: u16 = 9106;
 const ALERT_INBOX: u16 = 9095;
 /// Containers of the offline stack: compose.yaml's services without Grafana (the planner's
-/// included: it has exited at the pause).
-const CONTAINERS: usize = 13;
+/// included: it has exited at the pause; and the certs job, done before the router started).
+const CONTAINERS: usize = 14;
 const SERVICES: [&str; 6] = [
     "robot-io",
     "profiler",

@@ -877,7 +877,8 @@ async fn the_zenoh_configs_drop_a_message_over_their_bound_and_the_bus_goes_on()
             c.insert_json5(key, &format!("[\"{endpoint}\"]"))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
             for (k, v) in layerguard_runtime::net::tls_keys(&certs, identity)? {
-                c.insert_json5(k, &v).map_err(|e| anyhow::anyhow!("{k}: {e}"))?;
+                c.insert_json5(k, &v)
+                    .map_err(|e| anyhow::anyhow!("{k}: {e}"))?;
             }
             let bound = c
                 .get_json("transport/link/rx/max_message_size")
@@ -892,9 +893,27 @@ async fn the_zenoh_configs_drop_a_message_over_their_bound_and_the_bus_goes_on()
         }
     };
     let ep = format!("quic/127.0.0.1:{}", free_port());
-    let _router = open("deploy/zenoh/router.json5", "listen/endpoints", ep.clone(), "router").await?;
-    let edge = open("deploy/zenoh/edge.json5", "connect/endpoints", ep.clone(), "cleaning").await?;
-    let server = open("deploy/zenoh/server.json5", "connect/endpoints", ep, "inspector").await?;
+    let _router = open(
+        "deploy/zenoh/router.json5",
+        "listen/endpoints",
+        ep.clone(),
+        "router",
+    )
+    .await?;
+    let edge = open(
+        "deploy/zenoh/edge.json5",
+        "connect/endpoints",
+        ep.clone(),
+        "cleaning",
+    )
+    .await?;
+    let server = open(
+        "deploy/zenoh/server.json5",
+        "connect/endpoints",
+        ep,
+        "inspector",
+    )
+    .await?;
     let key = "layerguard/bound/cloud/segmented";
     let sub = server
         .declare_subscriber(key)
@@ -1160,7 +1179,11 @@ fn the_compose_files_agree_with_deploy_and_prometheus() -> anyhow::Result<()> {
         let name = name.as_str().unwrap_or_default();
         if name == "certs" {
             // Makes the certificates into their volume: on no network at all.
-            assert_eq!(svc["network_mode"].as_str(), Some("none"), "two-host.yaml certs");
+            assert_eq!(
+                svc["network_mode"].as_str(),
+                Some("none"),
+                "two-host.yaml certs"
+            );
             continue;
         }
         let nets: Vec<&str> = seq(&svc["networks"], "networks")?

@@ -315,10 +315,14 @@ impl Router {
             args.extend(["--certs".into(), dir.display().to_string()]);
         }
         let proc = Proc::start("router", &bin("layerguard"), &args, log_dir)?;
-        wait_until(Duration::from_secs(20), "the router to listen", || match &certs {
-            Some(_) => layerguard_runtime::net::udp_port_bound(port),
-            None => TcpStream::connect(("127.0.0.1", port)).is_ok(),
-        })?;
+        wait_until(
+            Duration::from_secs(20),
+            "the router to listen",
+            || match &certs {
+                Some(_) => layerguard_runtime::net::udp_port_bound(port),
+                None => TcpStream::connect(("127.0.0.1", port)).is_ok(),
+            },
+        )?;
         Ok(Self {
             proc,
             endpoint,

@@ -260,8 +260,15 @@ mod tests {
         );
         // Every process on the bus joins it over mutual TLS (the ACL refuses a plain one).
         assert!(f.router.starts_with("quic/"), "{}", f.router);
-        for p in f.processes.iter().filter(|p| p.args.iter().any(|a| a == "{router}")) {
-            let certs = p.args.windows(2).any(|w| w[0] == "--certs" && w[1] == "{certs}");
+        for p in f
+            .processes
+            .iter()
+            .filter(|p| p.args.iter().any(|a| a == "{router}"))
+        {
+            let certs = p
+                .args
+                .windows(2)
+                .any(|w| w[0] == "--certs" && w[1] == "{certs}");
             assert!(certs, "{} joins the bus without --certs {{certs}}", p.name);
         }
         // Only the planner ends by itself.

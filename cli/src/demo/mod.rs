@@ -157,7 +157,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         std::fs::remove_dir_all(&certs)
             .with_context(|| format!("cannot remove the old {}", certs.display()))?;
     }
-    crate::certs::write_all(&certs, &cell, &["localhost".into(), "127.0.0.1".into()], 2, false)?;
+    crate::certs::write_all(
+        &certs,
+        &cell,
+        &["localhost".into(), "127.0.0.1".into()],
+        2,
+        false,
+    )?;
     let vars = BTreeMap::from([
         ("cell", launch.cell.clone()),
         ("router", launch.router.clone()),
@@ -201,14 +207,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             eprintln!("  started {} (pid {}){metrics}", r.name, r.child.id());
             children.push(r);
             if session.is_none() && spec.name == "router" {
-                session = Some(rt.block_on(watch_cell(
-                    &launch.router,
-                    // A launch file may choose plain TCP (no ACL): then no certificate.
-                    launch.router.starts_with("quic/").then_some(certs.as_path()),
-                    &cell,
-                    observed.clone(),
-                    model.clone(),
-                ))?);
+                session = Some(
+                    rt.block_on(watch_cell(
+                        &launch.router,
+                        // A launch file may choose plain TCP (no ACL): then no certificate.
+                        launch
+                            .router
+                            .starts_with("quic/")
+                            .then_some(certs.as_path()),
+                        &cell,
+                        observed.clone(),
+                        model.clone(),
+                    ))?,
+                );
             }
         }
         Ok(watch_until_done(

@@ -71,7 +71,10 @@ pub async fn open_session(cfg: &ZenohConfig, identity: &str) -> anyhow::Result<S
             serde_json::Value::Object(mut modes) => modes.remove(cfg.mode.as_str()),
             v => Some(v),
         };
-        endpoints.extend(list.and_then(|l| serde_json::from_value::<Vec<String>>(l).ok()).unwrap_or_default());
+        endpoints.extend(
+            list.and_then(|l| serde_json::from_value::<Vec<String>>(l).ok())
+                .unwrap_or_default(),
+        );
     }
     match &cfg.certs {
         Some(dir) => {
@@ -129,9 +132,15 @@ pub fn tls_keys(dir: &Path, identity: &str) -> anyhow::Result<Vec<(&'static str,
         );
         Ok(serde_json::Value::String(p.display().to_string()).to_string())
     };
-    let (cert, key) = (file(format!("{identity}.pem"))?, file(format!("{identity}.key"))?);
+    let (cert, key) = (
+        file(format!("{identity}.pem"))?,
+        file(format!("{identity}.key"))?,
+    );
     Ok(vec![
-        ("transport/link/tls/root_ca_certificate", file("ca.pem".into())?),
+        (
+            "transport/link/tls/root_ca_certificate",
+            file("ca.pem".into())?,
+        ),
         ("transport/link/tls/connect_certificate", cert.clone()),
         ("transport/link/tls/connect_private_key", key.clone()),
         ("transport/link/tls/listen_certificate", cert),
