@@ -593,7 +593,7 @@ fn the_grafana_provisioning_is_well_formed_and_its_queries_parse() -> anyhow::Re
         "layerguard_profiler_profiles_missing_total",
         "layerguard_pose_fusion_profiles_dropped_total",
         "layerguard_cleaning_windows_dropped_total",
-        "sum by (layer, class) (layerguard_alerting_defects_total",
+        "sum by (class) (layerguard_alerting_defects_total",
         "layerguard_robot_io_moving",
         "layerguard_robot_io_laser_on",
         "layerguard_robot_io_failsafe_pauses_total",

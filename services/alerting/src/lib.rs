@@ -67,8 +67,9 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
     )?;
     let defects = m.counter_vec(
         "defects_total",
-        "Defect windows reported, by class and layer.",
-        &["class", "layer"],
+        "Defect windows reported, by class (the layer of the newest is a label of \
+         last_defect_timestamp_seconds: one series, not one per layer).",
+        &["class"],
     )?;
     let service_up = m.gauge_vec(
         "service_up",
@@ -135,7 +136,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         let actions = tokio::select! {
             _ = svc.shutdown.wait() => break,
             r = reports.recv() => {
-                defects.with_label_values(&[r.class.name(), &r.layer.to_string()]).inc();
+                defects.with_label_values(&[r.class.name()]).inc();
                 let a = core.on_report(&r, now_ns());
                 if a.iter().any(|x| matches!(x, Action::Command { .. })) {
                     trigger_stamp = Some(r.header.stamp_ns);

@@ -6,8 +6,11 @@
 //! Layout:
 //! - [`analysis`]: the synchronous core ([`analysis::Analyzer`]), also used by
 //!   `layerguard analyze`.
-//! - [`run`]: the service; analysis runs on a worker thread, the latest window wins when the
-//!   worker is behind (older windows are dropped and counted).
+//! - [`run`]: the service; analysis runs on a worker thread with `max_pending_windows`
+//!   queued at most. When the queue is full the arriving window is dropped and counted
+//!   (`windows_dropped_total{reason="behind"}`); the queued ones are judged in order, so
+//!   what was accepted is never skipped, and the next hop's window, which overlaps the
+//!   dropped one, is taken as soon as there is room.
 
 pub mod analysis;
 

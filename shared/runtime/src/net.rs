@@ -166,11 +166,48 @@ pub fn udp_port_bound(port: u16) -> bool {
     })
 }
 
+/// The bytes one inbox holds at most, whatever its message count: the largest real
+/// message is a segmented window or a cloud chunk of a few MB, so 256 MiB is over a
+/// hundred of them, while a peer cannot make a 4096-message inbox hold 4096 x
+/// [`MAX_MESSAGE_BYTES`]. Over it, the oldest messages are dropped and counted.
+pub const INBOX_BYTES: usize = 256 << 20;
+
 struct Queue {
-    items: Mutex<VecDeque<ZBytes>>,
+    /// The waiting payloads and their total length.
+    items: Mutex<(VecDeque<ZBytes>, usize)>,
     capacity: usize,
+    max_bytes: usize,
     ready: Notify,
     dropped: IntCounter,
+}
+
+impl Queue {
+    /// Appends `payload`, dropping the oldest while the count or the bytes are over.
+    fn push(&self, payload: ZBytes) {
+        let Ok(mut guard) = self.items.lock() else {
+            return;
+        };
+        let (items, bytes) = &mut *guard;
+        let len = payload.len();
+        while !items.is_empty() && (items.len() >= self.capacity || *bytes + len > self.max_bytes) {
+            if let Some(old) = items.pop_front() {
+                *bytes -= old.len();
+            }
+            self.dropped.inc();
+        }
+        *bytes += len;
+        items.push_back(payload);
+        drop(guard);
+        self.ready.notify_one();
+    }
+
+    fn pop(&self) -> Option<ZBytes> {
+        let mut guard = self.items.lock().ok()?;
+        let (items, bytes) = &mut *guard;
+        let payload = items.pop_front()?;
+        *bytes -= payload.len();
+        Some(payload)
+    }
 }
 
 /// A counted, bounded, drop-oldest subscription that decodes `M`.
@@ -194,26 +231,16 @@ impl<M: Message> Inbox<M> {
         topic: &'static str,
     ) -> anyhow::Result<Self> {
         let queue = Arc::new(Queue {
-            items: Mutex::new(VecDeque::with_capacity(capacity.min(4096))),
+            items: Mutex::new((VecDeque::with_capacity(capacity.min(4096)), 0)),
             capacity: capacity.max(1),
+            max_bytes: INBOX_BYTES,
             ready: Notify::new(),
             dropped: metrics.inbox_dropped.with_label_values(&[topic]),
         });
         let q = queue.clone();
         let subscriber = session
             .declare_subscriber(key.clone())
-            .callback(move |sample| {
-                let Ok(mut items) = q.items.lock() else {
-                    return;
-                };
-                if items.len() >= q.capacity {
-                    items.pop_front();
-                    q.dropped.inc();
-                }
-                items.push_back(sample.payload().clone());
-                drop(items);
-                q.ready.notify_one();
-            })
+            .callback(move |sample| q.push(sample.payload().clone()))
             .await
             .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(|| format!("cannot subscribe to {key}"))?;
@@ -241,7 +268,7 @@ impl<M: Message> Inbox<M> {
     /// The next message that decodes, if one is waiting.
     pub fn try_recv(&mut self) -> Option<M> {
         loop {
-            let payload = self.queue.items.lock().ok()?.pop_front()?;
+            let payload = self.queue.pop()?;
             self.received.inc();
             match decode::<M>(&payload.to_bytes()) {
                 Ok(m) => return Some(m),
@@ -362,5 +389,43 @@ impl<M: Message> Outbox<M> {
             .map_err(|e| anyhow::anyhow!("publish {}: {e}", M::NAME))?;
         self.published.inc();
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn queue(capacity: usize, max_bytes: usize) -> Queue {
+        Queue {
+            items: Mutex::new((VecDeque::new(), 0)),
+            capacity,
+            max_bytes,
+            ready: Notify::new(),
+            dropped: IntCounter::new("dropped", "dropped").unwrap(),
+        }
+    }
+
+    fn lengths(q: &Queue) -> Vec<usize> {
+        std::iter::from_fn(|| q.pop()).map(|p| p.len()).collect()
+    }
+
+    #[test]
+    fn an_inbox_drops_its_oldest_over_its_count_or_its_bytes() {
+        let q = queue(3, 1000);
+        for n in 1..=5 {
+            q.push(ZBytes::from(vec![0u8; n]));
+        }
+        assert_eq!(lengths(&q), [3, 4, 5], "the count");
+        assert_eq!(q.dropped.get(), 2);
+        for n in [400, 400, 300] {
+            q.push(ZBytes::from(vec![0u8; n]));
+        }
+        assert_eq!(lengths(&q), [400, 300], "the bytes: 1100 > 1000");
+        // A message larger than the whole budget still gets in, alone.
+        q.push(ZBytes::from(vec![0u8; 10]));
+        q.push(ZBytes::from(vec![0u8; 5000]));
+        assert_eq!(lengths(&q), [5000]);
+        assert_eq!(q.items.lock().unwrap().1, 0, "the byte count follows the pops");
     }
 }
