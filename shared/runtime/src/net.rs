@@ -426,6 +426,10 @@ mod tests {
         q.push(ZBytes::from(vec![0u8; 10]));
         q.push(ZBytes::from(vec![0u8; 5000]));
         assert_eq!(lengths(&q), [5000]);
-        assert_eq!(q.items.lock().unwrap().1, 0, "the byte count follows the pops");
+        assert_eq!(
+            q.items.lock().unwrap().1,
+            0,
+            "the byte count follows the pops"
+        );
     }
 }
