@@ -192,7 +192,7 @@ fn an_overloaded_cleaning_service_drops_whole_windows_and_counts_them() -> anyho
     // Windows of 50 ms and a worker queue of one: a stream of large chunks overloads it.
     std::fs::write(
         d.join("cleaning.toml"),
-        "[window]\nmode = \"timer\"\nperiod_s = 0.05\n\n[queue]\nmax_pending_windows = 1\n",
+        "[window]\nmode = \"timer\"\nperiod_s = 0.05\n\n[queue]\nmax_pending_windows = 1\ndeadline_ms = 1\n",
     )?;
     let m = free_port();
     let _svc = service("cleaning", &router, "ovl1", &d.join("cleaning.toml"), m, d)?;
@@ -268,6 +268,12 @@ fn an_overloaded_cleaning_service_drops_whole_windows_and_counts_them() -> anyho
             >= metric(&text, dropped).unwrap_or(0.0) + out.len() as f64 - 1.0,
         "{text}"
     );
+    // A 1 ms deadline no window of 40 k points meets: counted, and named in /health,
+    // which still answers 200 (the windows were cleaned, late).
+    let over = metric(&text, "layerguard_cleaning_windows_over_deadline_total").unwrap_or(0.0);
+    assert!(over >= 1.0, "{text}");
+    let health = http_get(m, "/health")?;
+    assert!(health.contains("over its 1 ms deadline"), "{health}");
     rt.block_on(async { session.close().await })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())

@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 use layerguard_cloud::pipeline::{CleanParams, Cleaner};
 use layerguard_cloud::{PointCloud, Profiles};
 use layerguard_runtime::net::Flow;
-use layerguard_runtime::{HasRuntime, Inbox, Outbox, RuntimeConfig, Service};
+use layerguard_runtime::{Deadline, HasRuntime, Inbox, Outbox, RuntimeConfig, Service};
 use layerguard_wire::msg::{CloudChunk, SegmentedWindow, StageCounts};
 use layerguard_wire::{now_ns, points};
 use serde::Deserialize;
@@ -55,12 +55,17 @@ pub struct Config {
 pub struct QueueConfig {
     /// Closed windows that may wait for the worker; one more is dropped (default 2).
     pub max_pending_windows: usize,
+    /// A window cleaned later than this after the worker took it is counted
+    /// (`windows_over_deadline_total`) and named in `/health`, ms (default 1000; a 2.5 M
+    /// point window takes about 1 s on one core of a 2-core box).
+    pub deadline_ms: u64,
 }
 
 impl Default for QueueConfig {
     fn default() -> Self {
         Self {
             max_pending_windows: 2,
+            deadline_ms: 1000,
         }
     }
 }
@@ -68,6 +73,14 @@ impl Default for QueueConfig {
 impl HasRuntime for Config {
     fn runtime_mut(&mut self) -> &mut RuntimeConfig {
         &mut self.runtime
+    }
+
+    fn check(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.queue.deadline_ms > 0,
+            "[queue] deadline_ms must be above 0"
+        );
+        Ok(())
     }
 }
 
@@ -98,6 +111,12 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
     )?;
     let points_out = m.counter("points_segmented_total", "Top-surface points published.")?;
     let clean_time = m.histogram("clean_seconds", "Time to clean one window.", &[])?;
+    let deadline = Deadline::new(
+        m,
+        &svc.health,
+        "window",
+        Duration::from_millis(cfg.queue.deadline_ms),
+    )?;
     let latency = m.histogram(
         "latency_seconds",
         "From the window's newest profile to its publication.",
@@ -192,6 +211,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                 windows_done.inc();
                 points_out.inc_by(d.msg.counts.segmented);
                 clean_time.observe(d.elapsed.as_secs_f64());
+                deadline.record(d.msg.window, d.elapsed);
                 latency.observe(now_ns().saturating_sub(d.msg.header.stamp_ns) as f64 * 1e-9);
             }
         }

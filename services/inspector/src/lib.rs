@@ -20,7 +20,7 @@ use std::sync::mpsc::{SyncSender, TrySendError, sync_channel};
 use layerguard_geometry::Plane;
 use layerguard_identify::IdentifyParams;
 use layerguard_runtime::net::Flow;
-use layerguard_runtime::{HasRuntime, Inbox, Outbox, RuntimeConfig, Service};
+use layerguard_runtime::{Deadline, HasRuntime, Inbox, Outbox, RuntimeConfig, Service};
 use layerguard_wire::msg::{DefectReport, SegmentedWindow};
 use layerguard_wire::{now_ns, points};
 use serde::Deserialize;
@@ -47,6 +47,9 @@ pub struct Config {
     pub model: Option<PathBuf>,
     /// Windows that may wait for the worker (default 2).
     pub max_pending_windows: usize,
+    /// A window judged later than this after the worker took it is counted
+    /// (`windows_over_deadline_total`) and named in `/health`, ms (default 1000).
+    pub deadline_ms: u64,
 }
 
 impl Default for Config {
@@ -56,6 +59,7 @@ impl Default for Config {
             identify: IdentifyParams::default(),
             model: None,
             max_pending_windows: 2,
+            deadline_ms: 1000,
         }
     }
 }
@@ -63,6 +67,11 @@ impl Default for Config {
 impl HasRuntime for Config {
     fn runtime_mut(&mut self) -> &mut RuntimeConfig {
         &mut self.runtime
+    }
+
+    fn check(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(self.deadline_ms > 0, "deadline_ms must be above 0");
+        Ok(())
     }
 }
 
@@ -138,6 +147,12 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         "defect_report",
     )
     .await?;
+    let deadline = Deadline::new(
+        m,
+        &svc.health,
+        "window",
+        std::time::Duration::from_millis(cfg.deadline_ms),
+    )?;
     let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Judged>();
     let (work_tx, worker) = spawn_worker(analyzer, cfg.max_pending_windows, done_tx)?;
     let thickness = cfg.identify.layer_thickness_mm;
@@ -157,6 +172,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                 }
             },
             Some(j) = done_rx.recv() => {
+                deadline.record(j.window.window, std::time::Duration::from_secs_f64(j.elapsed_ms * 1e-3));
                 let verdict = match j.verdict {
                     Ok(v) => v,
                     Err(e) => {

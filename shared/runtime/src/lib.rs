@@ -24,7 +24,7 @@ pub mod service;
 pub mod shutdown;
 
 pub use config::{CommonArgs, HasRuntime, RuntimeConfig, ZenohConfig, load_toml};
-pub use metrics::{Health, Metrics};
+pub use metrics::{Deadline, Health, Metrics};
 pub use net::{Inbox, LivelinessWatch, Outbox, open_session};
 pub use service::{Service, service_main};
 pub use shutdown::Shutdown;

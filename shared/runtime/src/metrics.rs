@@ -162,6 +162,7 @@ impl Metrics {
 #[derive(Clone, Debug, Default)]
 pub struct Health {
     problem: Arc<Mutex<Option<String>>>,
+    note: Arc<Mutex<Option<String>>>,
 }
 
 impl Health {
@@ -179,12 +180,75 @@ impl Health {
         }
     }
 
+    /// A remark `/health` shows after `ok` without failing the check (e.g. a window over
+    /// its deadline): the service still does its job, an operator should know.
+    pub fn set_note(&self, note: impl Into<String>) {
+        if let Ok(mut n) = self.note.lock() {
+            *n = Some(note.into());
+        }
+    }
+
+    /// The remark, if any.
+    pub fn note(&self) -> Option<String> {
+        self.note.lock().ok().and_then(|n| n.clone())
+    }
+
     /// `None` when healthy, else the reason.
     pub fn problem(&self) -> Option<String> {
         self.problem
             .lock()
             .map(|p| p.clone())
             .unwrap_or_else(|_| Some("health state poisoned".into()))
+    }
+}
+
+/// A deadline for one unit of work (a window): an overrun is counted
+/// (`<prefix><name>_over_deadline_total`), logged, and named in `/health` (a note: the
+/// window was still done, later than it should).
+pub struct Deadline {
+    limit: std::time::Duration,
+    what: &'static str,
+    over: prometheus::IntCounter,
+    health: Health,
+}
+
+impl Deadline {
+    /// `limit` for each `what` (e.g. "window"), counted in `metrics` as
+    /// `<what>s_over_deadline_total`.
+    pub fn new(
+        metrics: &Metrics,
+        health: &Health,
+        what: &'static str,
+        limit: std::time::Duration,
+    ) -> prometheus::Result<Self> {
+        let over = metrics.counter(
+            &format!("{what}s_over_deadline_total"),
+            &format!("{what}s whose work took longer than the deadline ({limit:?})."),
+        )?;
+        Ok(Self {
+            limit,
+            what,
+            over,
+            health: health.clone(),
+        })
+    }
+
+    /// Records that `id` took `took`; true when that was over the deadline.
+    pub fn record(&self, id: u64, took: std::time::Duration) -> bool {
+        if took <= self.limit {
+            return false;
+        }
+        self.over.inc();
+        let note = format!(
+            "{} {id} took {} ms, over its {} ms deadline ({} so far)",
+            self.what,
+            took.as_millis(),
+            self.limit.as_millis(),
+            self.over.get()
+        );
+        tracing::warn!("{note}.");
+        self.health.set_note(note);
+        true
     }
 }
 
@@ -212,7 +276,10 @@ fn answer(req: &Request, metrics: &Metrics, health: &Health) -> Response {
             body: metrics.render(),
         },
         ("GET" | "HEAD", "/health") => match health.problem() {
-            None => Response::text("200 OK", "ok\n"),
+            None => match health.note() {
+                None => Response::text("200 OK", "ok\n"),
+                Some(note) => Response::text("200 OK", format!("ok\n{note}\n")),
+            },
             Some(why) => Response::text("503 Service Unavailable", format!("{why}\n")),
         },
         ("GET" | "HEAD", _) => Response::text("404 Not Found", "try /metrics or /health\n"),
@@ -223,6 +290,28 @@ fn answer(req: &Request, metrics: &Metrics, health: &Health) -> Response {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_window_over_its_deadline_is_counted_and_noted_without_failing_health() {
+        let m = Metrics::new("t").unwrap();
+        let health = Health::default();
+        let d =
+            Deadline::new(&m, &health, "window", std::time::Duration::from_millis(100)).unwrap();
+        assert!(!d.record(1, std::time::Duration::from_millis(100)));
+        assert_eq!(health.note(), None);
+        assert!(d.record(7, std::time::Duration::from_millis(250)));
+        assert_eq!(health.problem(), None, "still healthy");
+        let note = health.note().unwrap_or_default();
+        assert!(
+            note.contains("window 7 took 250 ms, over its 100 ms deadline (1 so far)"),
+            "{note}"
+        );
+        let text = String::from_utf8(m.render()).unwrap_or_default();
+        assert!(
+            text.contains("layerguard_t_windows_over_deadline_total 1"),
+            "{text}"
+        );
+    }
     use std::net::SocketAddr;
     use std::time::Duration;
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
