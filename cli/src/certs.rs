@@ -16,6 +16,7 @@ use std::process::ExitCode;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
+use layerguard_classify::model::civil_from_days;
 use layerguard_wire::Cell;
 use rcgen::{
     BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair,
@@ -157,24 +158,10 @@ fn set_validity(params: &mut CertificateParams, days: u32) {
         .map_or(0, |d| d.as_secs() / 86_400) as i64;
     let day = |n: i64| {
         let (y, m, d) = civil_from_days(n);
-        date_time_ymd(y, m, d)
+        date_time_ymd(y as i32, m, d)
     };
     params.not_before = day(today - 1);
     params.not_after = day(today + i64::from(days));
-}
-
-/// The proleptic Gregorian date of day `z` since 1970-01-01 (H. Hinnant's algorithm).
-fn civil_from_days(z: i64) -> (i32, u8, u8) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u8;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u8;
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    (y as i32, m, d)
 }
 
 fn write(path: &Path, bytes: &[u8], mode: u32) -> anyhow::Result<()> {
@@ -192,14 +179,6 @@ fn write(path: &Path, bytes: &[u8], mode: u32) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn days_map_to_their_dates() {
-        assert_eq!(civil_from_days(0), (1970, 1, 1));
-        assert_eq!(civil_from_days(59), (1970, 3, 1));
-        assert_eq!(civil_from_days(11_016), (2000, 2, 29));
-        assert_eq!(civil_from_days(20_804), (2026, 12, 17));
-    }
 
     #[test]
     fn a_second_ca_is_refused_and_reissue_keeps_the_first() {

@@ -389,40 +389,21 @@ fn a_service_with_certificates_refuses_a_plain_endpoint_and_a_missing_file() -> 
     let dir = tempfile::tempdir()?;
     let certs = dir.path().join("certs");
     make_certs(&certs, CELL)?;
-    let out = Command::new(layerguard_tests::bin("layerguard-cleaning"))
-        .args([
-            "--cell",
-            CELL,
-            "--mode",
-            "client",
-            "--connect",
-            "tcp/127.0.0.1:1",
-        ])
-        .arg("--certs")
-        .arg(&certs)
-        .output()?;
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success() && err.contains("must be quic/"),
-        "{err}"
-    );
+    // cleaning with the certificates, connecting to `endpoint`: its error output, which it
+    // must fail with.
+    let refused = |endpoint: &str| -> anyhow::Result<String> {
+        let out = Command::new(layerguard_tests::bin("layerguard-cleaning"))
+            .args(["--cell", CELL, "--mode", "client", "--connect", endpoint])
+            .arg("--certs")
+            .arg(&certs)
+            .output()?;
+        anyhow::ensure!(!out.status.success(), "cleaning started with {endpoint}");
+        Ok(String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let err = refused("tcp/127.0.0.1:1")?;
+    assert!(err.contains("must be quic/"), "{err}");
     std::fs::remove_file(certs.join("cleaning.key"))?;
-    let out = Command::new(layerguard_tests::bin("layerguard-cleaning"))
-        .args([
-            "--cell",
-            CELL,
-            "--mode",
-            "client",
-            "--connect",
-            "quic/127.0.0.1:1",
-        ])
-        .arg("--certs")
-        .arg(&certs)
-        .output()?;
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success() && err.contains("cleaning.key is missing"),
-        "{err}"
-    );
+    let err = refused("quic/127.0.0.1:1")?;
+    assert!(err.contains("cleaning.key is missing"), "{err}");
     Ok(())
 }
