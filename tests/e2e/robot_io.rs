@@ -8,7 +8,7 @@ use std::net::TcpListener;
 use std::time::Duration;
 
 use layerguard_tests::robot::{
-    RobotPorts, robot_emulator, robot_io, stream_job, streamed_emulator,
+    RobotPorts, outputs_read_zero, robot_emulator, robot_io, stream_job, streamed_emulator,
 };
 use layerguard_tests::{
     Collected, Proc, Router, bin, emulator_io, emulator_state, http_get, metric, wait_until,
@@ -120,15 +120,15 @@ fn state_flows_and_a_pause_stops_the_robot_with_the_laser_outputs_off() -> anyho
         !e.moving && !e.laser_on && e.laser_power == 0.0,
         "read back from the emulator: {e:?}"
     );
-    let io = emulator_io(p.sim_link)?;
-    for name in [
-        "GO_FL_PotenciaLaser1",
-        "TdoLaserOn",
-        "TdoPStartStat",
-        "Do_FL_RayoLaserEnc",
-    ] {
-        assert_eq!(io.get(name), Some(&0.0), "{name} in the IO table: {io:?}");
-    }
+    outputs_read_zero(
+        p.sim_link,
+        &[
+            "GO_FL_PotenciaLaser1",
+            "TdoLaserOn",
+            "TdoPStartStat",
+            "Do_FL_RayoLaserEnc",
+        ],
+    )?;
     wait_until(
         Duration::from_secs(10),
         "robot-io to report the stop",
@@ -446,16 +446,16 @@ fn a_pause_during_a_streamed_job_empties_the_ring_and_leaves_the_laser_off() -> 
     assert_eq!(status.code(), Some(1), "job send stops at the pause");
     // And stays stopped: nothing refills the ring.
     std::thread::sleep(Duration::from_secs(1));
-    let io = emulator_io(p.sim_link)?;
-    for name in [
-        "GO_FL_PotenciaLaser1",
-        "TdoLaserOn",
-        "TdoPStartStat",
-        "Do_FL_RayoLaserEnc",
-        "ring",
-    ] {
-        assert_eq!(io.get(name), Some(&0.0), "{name} in the IO table: {io:?}");
-    }
+    outputs_read_zero(
+        p.sim_link,
+        &[
+            "GO_FL_PotenciaLaser1",
+            "TdoLaserOn",
+            "TdoPStartStat",
+            "Do_FL_RayoLaserEnc",
+            "ring",
+        ],
+    )?;
     let e = emulator_state(p.sim_link)?;
     assert!(!e.moving && !e.laser_on && e.laser_power == 0.0, "{e:?}");
     let log = std::fs::read_to_string(dir.path().join("job-send.log"))?;
@@ -506,15 +506,15 @@ fn a_full_ring_refuses_the_forced_output_and_robot_io_cancels_it_first() -> anyh
             .starts_with("100: OK (the ring was full); 85 1 0: OK; 87 14 0: OK; 87 18 0: OK"),
         "{reply:?}"
     );
-    let io = emulator_io(p.sim_link)?;
-    for name in [
-        "GO_FL_PotenciaLaser1",
-        "TdoLaserOn",
-        "TdoPStartStat",
-        "ring",
-    ] {
-        assert_eq!(io.get(name), Some(&0.0), "{name} in the IO table: {io:?}");
-    }
+    outputs_read_zero(
+        p.sim_link,
+        &[
+            "GO_FL_PotenciaLaser1",
+            "TdoLaserOn",
+            "TdoPStartStat",
+            "ring",
+        ],
+    )?;
     assert_eq!(ask("0 #")?, "0 1 ", "the planner's session is still served");
     rt.block_on(async { session.close().await })
         .map_err(|e| anyhow::anyhow!("{e}"))?;

@@ -15,8 +15,10 @@
 
 use std::time::Duration;
 
-use layerguard_tests::robot::{RobotPorts, robot_io, stream_job, streamed_emulator};
-use layerguard_tests::{Collected, Router, bin, client_session, emulator_io, wait_until};
+use layerguard_tests::robot::{
+    RobotPorts, outputs_read_zero, robot_io, stream_job, streamed_emulator,
+};
+use layerguard_tests::{Collected, Router, bin, client_session, wait_until};
 use layerguard_wire::msg::{CommandReply, Header, Motion, RobotCommand, RobotState, SafeCommand};
 use layerguard_wire::{Cell, encode, now_ns};
 
@@ -106,15 +108,15 @@ fn one(run: u64, job: &std::path::Path) -> anyhow::Result<Run> {
             );
         }
     }
-    let io = emulator_io(p.sim_link)?;
-    for name in [
-        "GO_FL_PotenciaLaser1",
-        "TdoLaserOn",
-        "TdoPStartStat",
-        "ring",
-    ] {
-        anyhow::ensure!(io.get(name) == Some(&0.0), "{name}: {io:?}");
-    }
+    outputs_read_zero(
+        p.sim_link,
+        &[
+            "GO_FL_PotenciaLaser1",
+            "TdoLaserOn",
+            "TdoPStartStat",
+            "ring",
+        ],
+    )?;
     let ms = |ns: u64| ns.saturating_sub(sent) as f64 / 1e6;
     Ok(Run {
         ack_ms: ms(reply.header.stamp_ns),

@@ -121,3 +121,16 @@ pub fn stream_job(
     )?;
     Ok(send)
 }
+
+/// The emulator's outputs `names` all read 0 in its IO table (read back on its sim link):
+/// an error naming the first that does not, with the whole table.
+pub fn outputs_read_zero(sim_link: u16, names: &[&str]) -> anyhow::Result<()> {
+    let io = emulator_io(sim_link)?;
+    for name in names {
+        anyhow::ensure!(
+            io.get(*name) == Some(&0.0),
+            "{name} in the IO table: {io:?}"
+        );
+    }
+    Ok(())
+}
