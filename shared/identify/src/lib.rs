@@ -686,6 +686,45 @@ mod tests {
     }
 
     #[test]
+    fn a_spike_steeper_than_45_degrees_is_a_speck_and_a_dome_of_its_size_is_a_bulge() {
+        // Two stepped humps of 8 x 8 points (0.64 mm² of 0.2 mm cells, radius 0.45 mm) on a
+        // flat top, t = 0.25, in rings 0.1 mm apart that one DBSCAN cluster chains: a spike
+        // rising to 0.95 mm (0.83 mm past t/2) and a dome rising to 0.35 mm (0.23 mm past
+        // t/2). Both have flanks just past t/2.
+        let hump = |i: usize, j: usize, x0: usize, step: f32| {
+            let (a, b) = (i.checked_sub(x0)?, j.checked_sub(40)?);
+            let ring = a
+                .min(b)
+                .min(7usize.checked_sub(a)?)
+                .min(7usize.checked_sub(b)?);
+            Some(0.2 + step * ring as f32)
+        };
+        let pts = top(|i, j| {
+            Some(
+                hump(i, j, 20, 0.25)
+                    .or_else(|| hump(i, j, 60, 0.05))
+                    .unwrap_or(if (i + j) % 2 == 0 { FLAT } else { -FLAT }),
+            )
+        });
+        let id = identify(&pts, None, &given(0.0)).expect("identify");
+        let bulges: Vec<(bool, f32)> = id
+            .regions
+            .iter()
+            .filter(|r| r.kind == RegionKind::Bulge)
+            .map(|r| (r.speck, r.centroid.x as f32))
+            .collect();
+        assert_eq!(bulges.len(), 2, "{bulges:?}");
+        for (speck, x) in bulges {
+            assert_eq!(
+                speck,
+                x < 4.0,
+                "the spike (x 2.4) is a speck, the dome (x 6.4) is not"
+            );
+        }
+        assert_eq!(id.defect_regions().count(), 1);
+    }
+
+    #[test]
     fn edge_roll_off_is_not_a_dent_but_an_inner_dent_with_a_shadow_is() {
         // Outer 0.3 mm of the border drops to −0.3 mm (roll-off); a pit in the middle with a
         // shadowed (missing) centre; a collapsed edge reaching 2.5 mm in from the border.

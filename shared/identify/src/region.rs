@@ -52,7 +52,10 @@ pub struct Region {
     /// A bulge or dent that is no defect candidate: smaller than `min_region_area_mm2`, or a
     /// *detached* bulge — no point of it comes within the DBSCAN radius of `+t/2`, so it does
     /// not rise from the surface as a bulge's flanks do but floats above it: a reflection or
-    /// spatter patch. Kept for the record, left out of the features and of
+    /// spatter patch — or a *spike*: a bulge rising past `t/2` more than [`MAX_BULGE_RISE`]
+    /// times the radius of its footprint (steeper than 45° on average: a spatter ball or a
+    /// reflection streak standing on the top, not deposited metal, whose melt flows out into
+    /// a dome or a ridge). Kept for the record, left out of the features and of
     /// [`crate::Identification::defect_regions`].
     pub speck: bool,
     /// Number of points.
@@ -80,6 +83,11 @@ pub struct Region {
     /// Direction of the long side, workpiece frame.
     pub major_axis: Vector3<f64>,
 }
+
+/// A bulge whose rise past `t/2` exceeds this many times the radius of a disc of its area is
+/// a spike, not a bulge (see [`Region::speck`]). A deposit bulge is a dome, a ridge or a
+/// flat-topped blob; its mean flank is far under 45°.
+pub const MAX_BULGE_RISE: f64 = 1.0;
 
 /// What makes a bulge or dent region a speck (see [`Region::speck`]).
 #[derive(Clone, Copy, Debug)]
@@ -147,11 +155,14 @@ pub(crate) fn describe(
     // its deep part is a dent region; what floats under the surface is under-surface already.
     let detached = kind == RegionKind::Bulge && dmin > limits.half_layer_mm + limits.attach_mm;
     let shallow = peak.abs() < limits.min_peak_mm;
-    let defect_kind = matches!(kind, RegionKind::Bulge | RegionKind::Dent);
     let f = footprint;
+    let spike = kind == RegionKind::Bulge
+        && peak - limits.half_layer_mm
+            > MAX_BULGE_RISE * (f.area_mm2 / std::f64::consts::PI).sqrt();
+    let defect_kind = matches!(kind, RegionKind::Bulge | RegionKind::Dent);
     Region {
         kind,
-        speck: defect_kind && (f.area_mm2 < limits.min_area_mm2 || detached || shallow),
+        speck: defect_kind && (f.area_mm2 < limits.min_area_mm2 || detached || shallow || spike),
         points: indices.len(),
         centroid: Point3::from(sum_p / n),
         bbox: Aabb { min, max },
