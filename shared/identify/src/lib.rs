@@ -320,14 +320,18 @@ pub fn identify(
         },
         other => (plane, other, None),
     };
-    // A large defect of one sign may have pulled the fitted plane off the layer's plateau.
+    // A large defect of one sign may have pulled the fitted plane off the layer's plateau, or
+    // one side of a thin wall may have tilted it across the wall.
     let plane = match plane_origin {
         PlaneOrigin::Fitted { .. } => {
             let on_top: Cow<'_, [Point3<f32>]> = match &kept {
                 Some(k) => Cow::Owned(k.iter().map(|&i| points[i as usize]).collect()),
                 None => Cow::Borrowed(points),
             };
-            reference::settle_on_plateau(&on_top, &plane, p.layer_thickness_mm).unwrap_or(plane)
+            let plane = reference::settle_on_plateau(&on_top, &plane, p.layer_thickness_mm)
+                .unwrap_or(plane);
+            // Across a thin wall, the tilt is the wall's cross-sections' own.
+            reference::level_across_wall(&on_top, &plane).unwrap_or(plane)
         }
         _ => plane,
     };

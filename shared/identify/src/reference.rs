@@ -265,6 +265,129 @@ pub fn settle_on_plateau(
     (!rival).then_some(refit)
 }
 
+/// A top narrower than this across (the footprint's width along its minor axis, from the
+/// spread of its points: `sqrt(12 λ_min)`) is a thin wall for [`level_across_wall`], mm.
+pub const WALL_WIDTH_MM: f64 = 6.0;
+
+/// Length of the cross-sections of a wall, mm.
+const SLICE_MM: f64 = 1.0;
+
+/// Fewest cross-sections a wall must have for its tilt across to be judged.
+const MIN_SLICES: usize = 5;
+
+/// Margin left out at each side of a cross-section wider than 1.5 mm (the rolling border),
+/// mm.
+const SLICE_MARGIN_MM: f64 = 0.4;
+
+/// Turns `plane` about a thin wall's axis to the wall's own tilt across, when the top is a
+/// wall ([`WALL_WIDTH_MM`]); `None` otherwise.
+///
+/// Across a 2–4 mm wall a least-squares plane is poorly held: a ridge or a pit on one side
+/// of the wall, or one side's roll-off, mixed pixels and side-wall returns, tilt it by
+/// several degrees (seen at 5–10° on walls whose top leans under 3°), and the other side then
+/// reads as a dent or a bulge. A defect covers only the part of the wall it lies on, so the
+/// tilt across is the **median over the wall's 1 mm cross-sections** of each one's
+/// least-squares slope (its rolling borders left out): the sections free of defects outvote
+/// the others. The plane keeps its tilt along the wall and its height at the points' centre.
+pub fn level_across_wall(points: &[Point3<f32>], plane: &Plane) -> Option<Plane> {
+    let stride = points.len().div_ceil(4 * SAMPLE).max(1);
+    let sample: Vec<Point3<f64>> = points.iter().step_by(stride).map(wide).collect();
+    if sample.len() < 30 * MIN_SLICES {
+        return None;
+    }
+    let normal = plane.normal();
+    let helper = if normal.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let e1 = (helper - normal * normal.dot(&helper)).normalize();
+    let e2 = normal.cross(&e1);
+    let n = sample.len() as f64;
+    let centre = Point3::from(sample.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n);
+    let uv: Vec<(f64, f64)> = sample
+        .iter()
+        .map(|p| ((p - centre).dot(&e1), (p - centre).dot(&e2)))
+        .collect();
+    let (mut suu, mut suv, mut svv) = (0.0, 0.0, 0.0);
+    for &(u, v) in &uv {
+        suu += u * u;
+        suv += u * v;
+        svv += v * v;
+    }
+    let (suu, suv, svv) = (suu / n, suv / n, svv / n);
+    // The covariance's eigenvalues and the major axis's angle.
+    let mean = 0.5 * (suu + svv);
+    let spread = (0.25 * (suu - svv).powi(2) + suv * suv).sqrt();
+    let minor = mean - spread;
+    let width = (12.0 * minor.max(0.0)).sqrt();
+    if width >= WALL_WIDTH_MM {
+        return None;
+    }
+    let angle = 0.5 * (2.0 * suv).atan2(suu - svv);
+    let (along, across) = (
+        e1 * angle.cos() + e2 * angle.sin(),
+        e2 * angle.cos() - e1 * angle.sin(),
+    );
+    // Cross-sections along the wall: (across coordinate, residual) of their points.
+    let mut slices: std::collections::BTreeMap<i64, Vec<(f64, f64)>> = Default::default();
+    for p in &sample {
+        let s = ((p - centre).dot(&along) / SLICE_MM).floor() as i64;
+        let w = (p - centre).dot(&across);
+        slices
+            .entry(s)
+            .or_default()
+            .push((w, plane.signed_distance(p)));
+    }
+    let mut slopes: Vec<f64> = slices
+        .into_values()
+        .filter_map(|mut section| {
+            if section.len() < 30 {
+                return None;
+            }
+            section.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let lo = section[section.len() / 20].0;
+            let hi = section[section.len() - 1 - section.len() / 20].0;
+            if hi - lo < 0.6 * width {
+                return None;
+            }
+            let margin = if hi - lo > 1.5 { SLICE_MARGIN_MM } else { 0.0 };
+            let inner: Vec<(f64, f64)> = section
+                .into_iter()
+                .filter(|&(w, _)| w > lo + margin && w < hi - margin)
+                .collect();
+            line_slope(&inner)
+        })
+        .collect();
+    if slopes.len() < MIN_SLICES {
+        return None;
+    }
+    let slope = median(&mut slopes);
+    // r' = r − slope · ((p − centre) · across): the plane turned about the wall's axis
+    // through the centre's foot.
+    let [a, b, c, d] = plane.coefficients();
+    let tilted = Vector3::new(a, b, c) - across * slope;
+    let offset = d + slope * centre.coords.dot(&across);
+    Plane::from_coefficients(tilted.x, tilted.y, tilted.z, offset)
+        .ok()
+        .map(Plane::facing_up)
+}
+
+/// The least-squares slope of `y` over `x` (at least 20 points spread along `x`).
+fn line_slope(points: &[(f64, f64)]) -> Option<f64> {
+    if points.len() < 20 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let (mx, my) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x / n, b + y / n));
+    let (sxx, sxy) = points.iter().fold((0.0, 0.0), |(a, b), &(x, y)| {
+        (a + (x - mx) * (x - mx), b + (x - mx) * (y - my))
+    });
+    (sxx > 1e-9).then(|| sxy / sxx)
+}
+
 /// A plateau plane turned less than this from the fitted one (and moved less than
 /// [`SHIFT_LAYERS`]) is the same plane, radians (0.05 degrees).
 const TURN_PLATEAU_RAD: f64 = 8.7e-4;
@@ -300,6 +423,57 @@ mod tests {
 
     fn truth() -> Plane {
         Plane::from_coefficients(0.01, -0.02, 1.0, -5.0).expect("plane")
+    }
+
+    /// A 3 x 40 mm wall along a yawed axis at 0.05 mm spacing, its top on `truth`, plus
+    /// `bump(s, w)` (`s` along the wall from its middle, `w` across from its axis) and noise.
+    fn wall(truth: &Plane, bump: impl Fn(f32, f32) -> f32) -> Vec<Point3<f32>> {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let [a, b, c, d] = truth.coefficients();
+        let (ax, ay) = (0.3f32.cos(), 0.3f32.sin());
+        let mut pts = Vec::new();
+        for i in 0..800 {
+            for j in 0..60 {
+                let (s, w) = (0.05 * i as f32 - 20.0, 0.05 * j as f32 - 1.5);
+                let (x, y) = (10.0 + s * ax - w * ay, 5.0 + s * ay + w * ax);
+                let z = (-(a * f64::from(x) + b * f64::from(y) + d) / c) as f32;
+                pts.push(Point3::new(
+                    x,
+                    y,
+                    z + bump(s, w) + rng.gen_range(-0.01..=0.01),
+                ));
+            }
+        }
+        pts
+    }
+
+    #[test]
+    fn a_ridge_on_one_side_of_a_wall_does_not_tilt_the_plane_across_it() {
+        let truth = truth();
+        // A ridge on the wall's outer side along 15 of its 40 mm: its flank rises across the
+        // whole top, to 0.3 mm at the outer edge.
+        let ridge = |s: f32, w: f32| if s < -5.0 { 0.1 * (w + 1.5) } else { 0.0 };
+        let pts = wall(&truth, ridge);
+        let (fitted, _) = fit_reference_plane(&pts, None).expect("fit");
+        let levelled = level_across_wall(&pts, &fitted).expect("a wall");
+        assert!(
+            fitted.angle_to(&truth) > 0.02,
+            "the ridge tilts the least-squares plane: {} rad",
+            fitted.angle_to(&truth)
+        );
+        assert!(
+            levelled.angle_to(&truth) < 0.006,
+            "levelled across the wall: {} rad off",
+            levelled.angle_to(&truth)
+        );
+        // A flat wall keeps its plane, and a wide top is no wall.
+        let flat = wall(&truth, |_, _| 0.0);
+        let (fitted, _) = fit_reference_plane(&flat, None).expect("fit");
+        let levelled = level_across_wall(&flat, &fitted).expect("a wall");
+        assert!(levelled.angle_to(&truth) < 0.002);
+        let wide = window(&truth, 0.01, |_, _| 0.0);
+        let (fitted, _) = fit_reference_plane(&wide, None).expect("fit");
+        assert_eq!(level_across_wall(&wide, &fitted), None);
     }
 
     #[test]
