@@ -8,12 +8,13 @@ use std::net::TcpListener;
 use std::time::Duration;
 
 use layerguard_tests::robot::{
-    RobotPorts, outputs_read_zero, robot_emulator, robot_io, stream_job, streamed_emulator,
+    RobotPorts, command, outputs_read_zero, pause, robot_emulator, robot_io, stream_job,
+    streamed_emulator,
 };
 use layerguard_tests::{
     Collected, Proc, Router, bin, emulator_io, emulator_state, http_get, metric, wait_until,
 };
-use layerguard_wire::msg::{CommandReply, Header, Motion, RobotCommand, RobotState, SafeCommand};
+use layerguard_wire::msg::{CommandReply, Motion, RobotState, SafeCommand};
 use layerguard_wire::{Cell, encode, now_ns};
 
 /// A router, free ports, a runtime and a client session for cell `name`: what every test
@@ -44,41 +45,6 @@ impl Bus {
             cell: Cell::new(name)?,
         })
     }
-}
-
-fn pause(id: u64) -> RobotCommand {
-    RobotCommand {
-        header: Header {
-            stamp_ns: now_ns(),
-            seq: id,
-        },
-        id,
-        requester: "test".into(),
-        command: SafeCommand::Pause,
-        reason: "test".into(),
-    }
-}
-
-/// Sends `cmd` until a reply for it arrives (the subscription may still be propagating).
-fn command(
-    rt: &tokio::runtime::Runtime,
-    session: &zenoh::Session,
-    cell: &Cell,
-    replies: &Collected<CommandReply>,
-    cmd: &RobotCommand,
-) -> anyhow::Result<CommandReply> {
-    let key = cell.robot_command();
-    let mut reply = None;
-    wait_until(Duration::from_secs(30), "a reply to the command", || {
-        if let Some(r) = replies.all().into_iter().find(|r| r.command_id == cmd.id) {
-            reply = Some(r);
-            return true;
-        }
-        let _ = rt.block_on(async { session.put(&key, encode(cmd)).await });
-        std::thread::sleep(Duration::from_millis(200));
-        false
-    })?;
-    reply.ok_or_else(|| anyhow::anyhow!("no reply"))
 }
 
 #[test]

@@ -304,8 +304,30 @@ impl Router {
         Self::launch(log_dir, Some(certs.to_path_buf()))
     }
 
+    /// Kills the router (SIGKILL: a crash) and starts it again on the same endpoint, its log
+    /// `router-restarted.log`.
+    pub fn restart(&mut self, log_dir: &Path) -> anyhow::Result<()> {
+        self.proc.kill()?;
+        let port = self
+            .endpoint
+            .rsplit(':')
+            .next()
+            .and_then(|p| p.parse().ok())
+            .context("the router's endpoint has no port")?;
+        *self = Self::launch_on(log_dir, self.certs.take(), port, "router-restarted")?;
+        Ok(())
+    }
+
     fn launch(log_dir: &Path, certs: Option<PathBuf>) -> anyhow::Result<Self> {
-        let port = free_port();
+        Self::launch_on(log_dir, certs, free_port(), "router")
+    }
+
+    fn launch_on(
+        log_dir: &Path,
+        certs: Option<PathBuf>,
+        port: u16,
+        name: &str,
+    ) -> anyhow::Result<Self> {
         let scheme = if certs.is_some() { "quic" } else { "tcp" };
         let endpoint = format!("{scheme}/127.0.0.1:{port}");
         let mut args = vec!["router".to_string(), "--listen".into(), endpoint.clone()];
@@ -314,7 +336,7 @@ impl Router {
             args.extend(["--zenoh-config".into(), config.display().to_string()]);
             args.extend(["--certs".into(), dir.display().to_string()]);
         }
-        let proc = Proc::start("router", &bin("layerguard"), &args, log_dir)?;
+        let proc = Proc::start(name, &bin("layerguard"), &args, log_dir)?;
         wait_until(
             Duration::from_secs(20),
             "the router to listen",

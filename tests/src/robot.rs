@@ -4,7 +4,10 @@
 use std::path::Path;
 use std::time::Duration;
 
-use crate::{Proc, Router, bin, emulator_io, emulator_state, free_port, wait_until};
+use layerguard_wire::msg::{CommandReply, Header, RobotCommand, SafeCommand};
+use layerguard_wire::{Cell, encode, now_ns};
+
+use crate::{Collected, Proc, Router, bin, emulator_io, emulator_state, free_port, wait_until};
 
 /// The ports of one emulated controller and its robot-io.
 pub struct RobotPorts {
@@ -133,4 +136,40 @@ pub fn outputs_read_zero(sim_link: u16, names: &[&str]) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// A pause from requester `test` with command id `id`.
+pub fn pause(id: u64) -> RobotCommand {
+    RobotCommand {
+        header: Header {
+            stamp_ns: now_ns(),
+            seq: id,
+        },
+        id,
+        requester: "test".into(),
+        command: SafeCommand::Pause,
+        reason: "test".into(),
+    }
+}
+
+/// Sends `cmd` until a reply for it arrives (the subscription may still be propagating).
+pub fn command(
+    rt: &tokio::runtime::Runtime,
+    session: &zenoh::Session,
+    cell: &Cell,
+    replies: &Collected<CommandReply>,
+    cmd: &RobotCommand,
+) -> anyhow::Result<CommandReply> {
+    let key = cell.robot_command();
+    let mut reply = None;
+    wait_until(Duration::from_secs(30), "a reply to the command", || {
+        if let Some(r) = replies.all().into_iter().find(|r| r.command_id == cmd.id) {
+            reply = Some(r);
+            return true;
+        }
+        let _ = rt.block_on(async { session.put(&key, encode(cmd)).await });
+        std::thread::sleep(Duration::from_millis(200));
+        false
+    })?;
+    reply.ok_or_else(|| anyhow::anyhow!("no reply"))
 }

@@ -1,0 +1,188 @@
+//! Faults survived, with the real binaries: the robot is paused when it must be (read back
+//! from the emulator's outputs, off the bus), and the cell recovers with nothing restarted by
+//! hand.
+//!
+//! - The router killed mid-print: robot-io sees the analysis side's tokens go and pauses the
+//!   robot itself within its `absent_s`; the router restarted on the same endpoint, robot-io
+//!   reconnects, its state flows and a pause from the bus is executed again.
+//! - A watched service (alerting) killed with SIGKILL mid-print: robot-io pauses the robot
+//!   within `absent_s`; the service started again (what systemd's `Restart=on-failure` and
+//!   compose's `restart: unless-stopped` do) holds its token again and robot-io stays healthy.
+
+use std::time::{Duration, Instant};
+
+use layerguard_tests::robot::{RobotPorts, command, outputs_read_zero, pause, robot_emulator};
+use layerguard_tests::{
+    Collected, Router, client_session, emulator_state, free_port, http_get, metric, service,
+    wait_until, workspace_root,
+};
+use layerguard_wire::Cell;
+use layerguard_wire::msg::{CommandReply, RobotState};
+
+/// The laser outputs of the stock OpenLMD map, which a pause must leave at 0.
+const LASER_OUTPUTS: [&str; 4] = [
+    "GO_FL_PotenciaLaser1",
+    "TdoLaserOn",
+    "TdoPStartStat",
+    "Do_FL_RayoLaserEnc",
+];
+
+/// robot-io for `cell` whose fail-safe watches `alerting`, with a grace and an absence of 1 s.
+fn robot_io_watching_alerting(
+    p: &RobotPorts,
+    router: &Router,
+    cell: &str,
+    dir: &std::path::Path,
+) -> anyhow::Result<layerguard_tests::Proc> {
+    let cfg = dir.join("robot-io.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[controller]\ncommand_port = {}\nlogger_port = {}\nbackoff_max_ms = 500\n\n\
+             [fail_safe]\nenabled = true\nwatch = [\"alerting\"]\ngrace_s = 1.0\nabsent_s = 1.0\n",
+            p.command, p.logger
+        ),
+    )?;
+    service("robot-io", router, cell, &cfg, p.metrics, dir)
+}
+
+/// Waits for robot-io's own pause to reach the emulator: stopped, laser off, at zero power,
+/// the laser outputs at 0. Returns how long it took.
+fn wait_for_the_fail_safe_pause(p: &RobotPorts, since: Instant) -> anyhow::Result<Duration> {
+    wait_until(
+        Duration::from_secs(10),
+        "robot-io's own pause to reach the emulator",
+        || emulator_state(p.sim_link).is_ok_and(|e| !e.moving && !e.laser_on),
+    )?;
+    let took = since.elapsed();
+    let e = emulator_state(p.sim_link)?;
+    assert_eq!(e.laser_power, 0.0, "{e:?}");
+    outputs_read_zero(p.sim_link, &LASER_OUTPUTS)?;
+    // absent_s 1 s, then the pause's four steps over loopback.
+    assert!(took < Duration::from_secs(5), "paused after {took:?}");
+    let text = http_get(p.metrics, "/metrics")?;
+    assert!(
+        metric(&text, "layerguard_robot_io_failsafe_pauses_total").is_some_and(|n| n >= 1.0),
+        "{text}"
+    );
+    eprintln!(
+        "fail-safe pause at the emulator {:.0} ms after the fault",
+        took.as_secs_f64() * 1e3
+    );
+    Ok(took)
+}
+
+/// Waits for the robot to print, then 2.5 s more (past robot-io's 1 s grace): it must still
+/// print, the watched service being up.
+fn printing_past_the_grace(p: &RobotPorts) -> anyhow::Result<()> {
+    wait_until(Duration::from_secs(30), "the robot to print", || {
+        emulator_state(p.sim_link).is_ok_and(|e| e.moving && e.laser_on)
+    })?;
+    std::thread::sleep(Duration::from_millis(2500));
+    let e = emulator_state(p.sim_link)?;
+    anyhow::ensure!(
+        e.moving && e.laser_on,
+        "no pause while alerting is up: {e:?}"
+    );
+    Ok(())
+}
+
+#[test]
+fn a_watched_service_killed_mid_print_pauses_the_robot_and_comes_back_on_its_restart()
+-> anyhow::Result<()> {
+    let dir = tempfile::tempdir()?;
+    let router = Router::start(dir.path())?;
+    let p = RobotPorts::free();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let cell = Cell::new("fault2")?;
+    let _emu = robot_emulator(&p, dir.path(), &[])?;
+    let config = workspace_root().join("deploy/config/alerting.toml");
+    let port = free_port();
+    let mut alerting = service("alerting", &router, "fault2", &config, port, dir.path())?;
+    let mut rio = robot_io_watching_alerting(&p, &router, "fault2", dir.path())?;
+    printing_past_the_grace(&p)?;
+
+    let killed = Instant::now();
+    alerting.kill()?;
+    wait_for_the_fail_safe_pause(&p, killed)?;
+
+    // The supervisor's restart: the token is back, robot-io healthy.
+    let _alerting = service(
+        "alerting",
+        &router,
+        "fault2",
+        &config,
+        free_port(),
+        dir.path(),
+    )?;
+    let session = rt.block_on(client_session(&router))?;
+    wait_until(Duration::from_secs(20), "alerting's token again", || {
+        rt.block_on(async {
+            let replies = session
+                .liveliness()
+                .get(cell.health("alerting"))
+                .await
+                .ok()?;
+            replies.recv_async().await.ok()
+        })
+        .is_some()
+    })?;
+    http_get(p.metrics, "/health").map_err(|e| anyhow::anyhow!("robot-io unhealthy: {e}"))?;
+    rt.block_on(async { session.close().await })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    assert!(rio.terminate(Duration::from_secs(20))?.success());
+    Ok(())
+}
+
+#[test]
+fn the_router_killed_mid_print_pauses_the_robot_and_the_cell_recovers_when_it_returns()
+-> anyhow::Result<()> {
+    let dir = tempfile::tempdir()?;
+    let mut router = Router::start(dir.path())?;
+    let p = RobotPorts::free();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let cell = Cell::new("fault1")?;
+    let _emu = robot_emulator(&p, dir.path(), &[])?;
+    // This test stands for the analysis side: it holds alerting's token.
+    let session = rt.block_on(client_session(&router))?;
+    let token = rt
+        .block_on(async {
+            session
+                .liveliness()
+                .declare_token(cell.health("alerting"))
+                .await
+        })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut rio = robot_io_watching_alerting(&p, &router, "fault1", dir.path())?;
+    printing_past_the_grace(&p)?;
+
+    let killed = Instant::now();
+    router.proc.kill()?;
+    wait_for_the_fail_safe_pause(&p, killed)?;
+
+    // The router back on its endpoint: robot-io reconnects by itself.
+    drop(token);
+    router.restart(dir.path())?;
+    let session = rt.block_on(client_session(&router))?;
+    let states = rt.block_on(Collected::<RobotState>::on(&session, cell.robot_state()))?;
+    let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
+    wait_until(
+        Duration::from_secs(30),
+        "robot-io's state on the bus again",
+        || !states.all().is_empty(),
+    )?;
+    let reply = command(&rt, &session, &cell, &replies, &pause(7))?;
+    assert!(
+        reply.ok,
+        "a pause from the bus is executed again: {reply:?}"
+    );
+    http_get(p.metrics, "/health").map_err(|e| anyhow::anyhow!("robot-io unhealthy: {e}"))?;
+    rt.block_on(async { session.close().await })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    assert!(rio.terminate(Duration::from_secs(20))?.success());
+    Ok(())
+}
