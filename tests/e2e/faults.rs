@@ -8,10 +8,21 @@
 //! - A watched service (alerting) killed with SIGKILL mid-print: robot-io pauses the robot
 //!   within `absent_s`; the service started again (what systemd's `Restart=on-failure` and
 //!   compose's `restart: unless-stopped` do) holds its token again and robot-io stays healthy.
+//! - The logger link blackholed (a proxy that keeps the connection open and forwards
+//!   nothing, as a dead switch port does): robot-io turns unhealthy within
+//!   `stale_after_ms`, gives the half-open link up after `logger_silence_ms` and keeps
+//!   trying; a pause sent meanwhile is executed (the command link is apart); with the link
+//!   back, the state flows and robot-io is healthy again.
 
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use layerguard_tests::robot::{RobotPorts, command, outputs_read_zero, pause, robot_emulator};
+use layerguard_tests::robot::{
+    RobotPorts, command, outputs_read_zero, pause, robot_emulator, robot_io,
+};
 use layerguard_tests::{
     Collected, Router, client_session, emulator_state, free_port, http_get, metric, service,
     wait_until, workspace_root,
@@ -181,6 +192,111 @@ fn the_router_killed_mid_print_pauses_the_robot_and_the_cell_recovers_when_it_re
         "a pause from the bus is executed again: {reply:?}"
     );
     http_get(p.metrics, "/health").map_err(|e| anyhow::anyhow!("robot-io unhealthy: {e}"))?;
+    rt.block_on(async { session.close().await })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    assert!(rio.terminate(Duration::from_secs(20))?.success());
+    Ok(())
+}
+
+/// A TCP proxy on loopback to `upstream` that can be switched to a blackhole: connections
+/// stay open (and new ones are accepted) but nothing is forwarded either way, what a link
+/// whose packets are dropped looks like to both ends.
+struct Blackhole {
+    port: u16,
+    dropping: Arc<AtomicBool>,
+}
+
+impl Blackhole {
+    fn start(upstream: u16) -> anyhow::Result<Self> {
+        let listener = TcpListener::bind(("127.0.0.1", 0))?;
+        let port = listener.local_addr()?.port();
+        let dropping = Arc::new(AtomicBool::new(false));
+        let flag = dropping.clone();
+        std::thread::spawn(move || {
+            for client in listener.incoming().flatten() {
+                let Ok(server) = TcpStream::connect(("127.0.0.1", upstream)) else {
+                    continue;
+                };
+                for (from, to) in [(&client, &server), (&server, &client)] {
+                    let (Ok(mut from), Ok(mut to)) = (from.try_clone(), to.try_clone()) else {
+                        continue;
+                    };
+                    let flag = flag.clone();
+                    std::thread::spawn(move || {
+                        let mut buf = [0u8; 4096];
+                        while let Ok(n @ 1..) = from.read(&mut buf) {
+                            if !flag.load(Ordering::Relaxed) && to.write_all(&buf[..n]).is_err() {
+                                break;
+                            }
+                        }
+                    });
+                }
+            }
+        });
+        Ok(Self { port, dropping })
+    }
+
+    fn set_dropping(&self, on: bool) {
+        self.dropping.store(on, Ordering::Relaxed);
+    }
+}
+
+#[test]
+fn a_blackholed_logger_link_is_seen_given_up_and_found_again_and_a_pause_still_runs()
+-> anyhow::Result<()> {
+    let dir = tempfile::tempdir()?;
+    let router = Router::start(dir.path())?;
+    let p = RobotPorts::free();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let cell = Cell::new("fault3")?;
+    let _emu = robot_emulator(&p, dir.path(), &[])?;
+    let link = Blackhole::start(p.logger)?;
+    // robot-io reads the logger through the proxy.
+    let through = RobotPorts {
+        logger: link.port,
+        ..p
+    };
+    let session = rt.block_on(client_session(&router))?;
+    let states = rt.block_on(Collected::<RobotState>::on(&session, cell.robot_state()))?;
+    let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
+    let mut rio = robot_io(&through, &router, "fault3", "", dir.path())?;
+    wait_until(Duration::from_secs(30), "state on the bus", || {
+        states.all().len() > 20
+    })?;
+    let connections = |text: &str| metric(text, "layerguard_robot_io_logger_connections_total");
+    let before = connections(&http_get(p.metrics, "/metrics")?).unwrap_or(0.0);
+
+    link.set_dropping(true);
+    wait_until(Duration::from_secs(5), "robot-io to turn unhealthy", || {
+        http_get(p.metrics, "/health").is_err()
+    })?;
+    let text = http_get(p.metrics, "/metrics")?;
+    assert_eq!(
+        metric(&text, "layerguard_robot_io_state_stale"),
+        Some(1.0),
+        "{text}"
+    );
+    // The command link is apart: a pause runs while the logger is dark.
+    let reply = command(&rt, &session, &cell, &replies, &pause(11))?;
+    assert!(reply.ok, "{reply:?}");
+    let e = emulator_state(p.sim_link)?;
+    assert!(!e.moving && !e.laser_on && e.laser_power == 0.0, "{e:?}");
+    outputs_read_zero(p.sim_link, &LASER_OUTPUTS)?;
+    // The half-open link is given up after logger_silence_ms (1 s) and tried again.
+    wait_until(Duration::from_secs(10), "a new logger connection", || {
+        http_get(p.metrics, "/metrics").is_ok_and(|t| connections(&t).is_some_and(|n| n > before))
+    })?;
+
+    link.set_dropping(false);
+    let seen = states.all().len();
+    wait_until(Duration::from_secs(15), "state on the bus again", || {
+        states.all().len() > seen + 20
+    })?;
+    wait_until(Duration::from_secs(5), "robot-io healthy again", || {
+        http_get(p.metrics, "/health").is_ok()
+    })?;
     rt.block_on(async { session.close().await })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     assert!(rio.terminate(Duration::from_secs(20))?.success());

@@ -10,6 +10,7 @@ use layerguard_wire::{Cell, encode, now_ns};
 use crate::{Collected, Proc, Router, bin, emulator_io, emulator_state, free_port, wait_until};
 
 /// The ports of one emulated controller and its robot-io.
+#[derive(Clone, Copy, Debug)]
 pub struct RobotPorts {
     /// Command server.
     pub command: u16,
