@@ -13,6 +13,9 @@
 //!   `stale_after_ms`, gives the half-open link up after `logger_silence_ms` and keeps
 //!   trying; a pause sent meanwhile is executed (the command link is apart); with the link
 //!   back, the state flows and robot-io is healthy again.
+//! - The archive disk full (a 192 KiB tmpfs; the test mounts it, as root): cleaning goes on
+//!   publishing every window, counts each one it could not archive, names the failure in
+//!   `/health`, and leaves no partial file: every file in the archive is a whole PCD.
 
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
@@ -27,8 +30,11 @@ use layerguard_tests::{
     Collected, Router, client_session, emulator_state, free_port, http_get, metric, service,
     wait_until, workspace_root,
 };
-use layerguard_wire::Cell;
-use layerguard_wire::msg::{CommandReply, RobotState};
+use layerguard_wire::msg::{
+    CloudChunk, CommandReply, Header, ProfileSpan, RobotState, SegmentedWindow,
+};
+use layerguard_wire::nalgebra::Point3;
+use layerguard_wire::{Cell, encode, now_ns, points};
 
 /// The laser outputs of the stock OpenLMD map, which a pause must leave at 0.
 const LASER_OUTPUTS: [&str; 4] = [
@@ -300,5 +306,169 @@ fn a_blackholed_logger_link_is_seen_given_up_and_found_again_and_a_pause_still_r
     rt.block_on(async { session.close().await })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     assert!(rio.terminate(Duration::from_secs(20))?.success());
+    Ok(())
+}
+
+/// A tmpfs of `size` mounted on `dir` until dropped.
+struct SmallDisk {
+    dir: std::path::PathBuf,
+}
+
+impl SmallDisk {
+    fn mount(dir: &std::path::Path, size: &str) -> anyhow::Result<Self> {
+        std::fs::create_dir_all(dir)?;
+        let out = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir)
+            .output()?;
+        anyhow::ensure!(
+            out.status.success(),
+            "mounting a tmpfs needs root: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        Ok(Self {
+            dir: dir.to_path_buf(),
+        })
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.dir).status();
+    }
+}
+
+/// Whether `path` is a whole binary PCD of x y z floats: its size is its header plus
+/// 12 bytes a point.
+fn whole_binary_pcd(path: &std::path::Path) -> anyhow::Result<bool> {
+    let bytes = std::fs::read(path)?;
+    let text = String::from_utf8_lossy(&bytes);
+    let Some(end) = text.find("DATA binary\n") else {
+        return Ok(false);
+    };
+    let points: usize = text
+        .lines()
+        .find_map(|l| l.strip_prefix("POINTS "))
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or(usize::MAX);
+    Ok(bytes.len() == end + "DATA binary\n".len() + 12 * points)
+}
+
+#[test]
+fn a_full_archive_disk_loses_no_window_counts_each_unarchived_one_and_leaves_no_partial_file()
+-> anyhow::Result<()> {
+    let dir = tempfile::tempdir()?;
+    let d = dir.path();
+    let disk = SmallDisk::mount(&d.join("archive"), "192k")?;
+    let router = Router::start(d)?;
+    std::fs::write(
+        d.join("cleaning.toml"),
+        format!(
+            "[window]\nmode = \"timer\"\nperiod_s = 0.2\n\n[archive]\ndir = \"{}\"\nencoding = \"binary\"\n",
+            disk.dir.display()
+        ),
+    )?;
+    let m = free_port();
+    let _svc = service("cleaning", &router, "disk1", &d.join("cleaning.toml"), m, d)?;
+    let cell = Cell::new("disk1")?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let session = rt.block_on(client_session(&router))?;
+    let out = rt.block_on(Collected::<SegmentedWindow>::on(
+        &session,
+        cell.cloud_segmented(),
+    ))?;
+    // A block top 10 mm above a substrate, 10 profiles x 200 points a chunk, one chunk every
+    // 40 ms: about 40 kB a window archived, so the disk fills after a few.
+    let (profiles, width) = (10usize, 200usize);
+    let chunk_points: Vec<Point3<f32>> = (0..profiles * width)
+        .map(|i| {
+            let (u, v) = ((i / width) as f32 * 0.05, (i % width) as f32 * 0.1 - 10.0);
+            Point3::new(u, v, if v.abs() < 6.0 { 10.0 } else { 0.0 })
+        })
+        .collect();
+    let bytes = points::pack_xyz(&chunk_points);
+    let key = cell.cloud_workpiece();
+    let failures = |t: &str| metric(t, "layerguard_cleaning_archive_failures_total");
+    let mut seq = 0u64;
+    wait_until(
+        Duration::from_secs(60),
+        "windows cleaned on a full archive disk",
+        || {
+            let t = now_ns();
+            let chunk = CloudChunk {
+                header: Header { stamp_ns: t, seq },
+                profiles: (0..profiles)
+                    .map(|p| ProfileSpan {
+                        offset: (p * width) as u32,
+                        stamp_ns: t,
+                        odometer_mm: (seq as usize * profiles + p) as f64 * 0.05,
+                    })
+                    .collect(),
+                max_pose_gap_ns: 0,
+                points: bytes.clone(),
+            };
+            seq += 1;
+            let _ = rt.block_on(async { session.put(&key, encode(&chunk)).await });
+            std::thread::sleep(Duration::from_millis(40));
+            http_get(m, "/metrics")
+                .ok()
+                .and_then(|t| failures(&t))
+                .is_some_and(|n| n >= 3.0)
+        },
+    )?;
+    let text = http_get(m, "/metrics")?;
+    let failed = failures(&text).unwrap_or(0.0);
+    let windows = out.all();
+    let archived = windows.iter().filter(|w| w.archive.is_some()).count();
+    assert!(
+        archived >= 1,
+        "some windows were archived before the disk filled"
+    );
+    // Every window cleaned went on, archived or not: the unarchived ones are the failures.
+    wait_until(
+        Duration::from_secs(10),
+        "the last windows published",
+        || {
+            http_get(m, "/metrics").is_ok_and(|t| {
+                metric(&t, "layerguard_cleaning_windows_cleaned_total")
+                    .is_some_and(|n| n as usize == out.len())
+            })
+        },
+    )?;
+    let windows = out.all();
+    let unarchived = windows.iter().filter(|w| w.archive.is_none()).count();
+    let failed_now = failures(&http_get(m, "/metrics")?).unwrap_or(0.0);
+    assert!(
+        failed_now >= failed && unarchived as f64 == failed_now,
+        "{unarchived} unarchived windows, {failed_now} failures counted"
+    );
+    assert!(windows.iter().all(|w| w.counts.segmented > 0));
+    assert_eq!(
+        metric(
+            &text,
+            "layerguard_cleaning_windows_dropped_total{reason=\"failed\"}"
+        ),
+        Some(0.0),
+        "{text}"
+    );
+    let health = http_get(m, "/health")?;
+    assert!(health.contains("was not archived"), "{health}");
+    // Only whole files: no partial write left behind, every PCD complete.
+    let mut files = 0;
+    for entry in std::fs::read_dir(&disk.dir)? {
+        let path = entry?.path();
+        assert_eq!(
+            path.extension().and_then(|e| e.to_str()),
+            Some("pcd"),
+            "{path:?}"
+        );
+        assert!(whole_binary_pcd(&path)?, "{path:?} is cut short");
+        files += 1;
+    }
+    assert_eq!(files, archived, "one file per window archived");
+    rt.block_on(async { session.close().await })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
 }

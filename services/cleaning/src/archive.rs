@@ -64,6 +64,8 @@ impl Archive {
     }
 
     /// Writes one window as `<cell>-w<id>-<stamp>.pcd` and prunes; returns the file written.
+    /// The file is written as `….pcd.part` and renamed when whole: a failed write (a full
+    /// disk) leaves no partial file, and a reader never sees one being written.
     pub fn write(
         &self,
         cell: &str,
@@ -76,7 +78,13 @@ impl Archive {
             ArchiveEncoding::Ascii => Encoding::Ascii,
             ArchiveEncoding::Binary => Encoding::Binary,
         };
-        pcd::write(&path, cloud, enc)?;
+        let part = path.with_extension("pcd.part");
+        if let Err(e) =
+            pcd::write(&part, cloud, enc).and_then(|()| Ok(std::fs::rename(&part, &path)?))
+        {
+            let _ = std::fs::remove_file(&part);
+            return Err(e);
+        }
         if let Err(e) = self.prune() {
             tracing::warn!("Could not prune the archive {}: {e}.", self.dir.display());
         }

@@ -88,6 +88,8 @@ impl HasRuntime for Config {
 struct Done {
     msg: SegmentedWindow,
     elapsed: Duration,
+    /// Why the window was not archived, when the archive is on and the write failed.
+    archive_error: Option<String>,
 }
 
 /// Runs the service until shutdown.
@@ -123,6 +125,10 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         &[],
     )?;
     let window_points = m.gauge("window_points", "Points in the last window closed.")?;
+    let archive_failed = m.counter(
+        "archive_failures_total",
+        "Windows not archived: the write failed (disk full, no permission); each still went on.",
+    )?;
     for reason in ["behind", "incomplete", "failed"] {
         dropped.with_label_values(&[reason]);
     }
@@ -213,6 +219,10 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                 clean_time.observe(d.elapsed.as_secs_f64());
                 deadline.record(d.msg.window, d.elapsed);
                 latency.observe(now_ns().saturating_sub(d.msg.header.stamp_ns) as f64 * 1e-9);
+                if let Some(e) = d.archive_error {
+                    archive_failed.inc();
+                    svc.health.set_note(format!("window {} was not archived: {e}", d.msg.window));
+                }
             }
         }
         if worker_gone.get() {
@@ -252,11 +262,12 @@ fn spawn_worker(
                     ))
                 });
                 match cleaned {
-                    Ok(msg) => {
+                    Ok((msg, archive_error)) => {
                         if done
                             .send(Done {
                                 msg,
                                 elapsed: t.elapsed(),
+                                archive_error,
                             })
                             .is_err()
                         {
@@ -273,13 +284,14 @@ fn spawn_worker(
     Ok((tx, handle))
 }
 
-/// Cleans one window into its message (the header's `seq` is set by the publisher).
+/// Cleans one window into its message (the header's `seq` is set by the publisher), with why
+/// it was not archived if the archive's write failed.
 fn clean_window(
     cleaner: &Cleaner,
     archive: Option<&Archive>,
     cell: &str,
     w: Window,
-) -> anyhow::Result<SegmentedWindow> {
+) -> anyhow::Result<(SegmentedWindow, Option<String>)> {
     let (oldest, newest) = w.stamps();
     let odometer = w.odometer();
     let edge = w
@@ -293,15 +305,17 @@ fn clean_window(
         Err(_) => cleaner.clean(&cloud),
     }
     .map_err(|e| anyhow::anyhow!("Window {} ({n} points) could not be cleaned: {e}.", w.id))?;
-    let archived = archive.and_then(|a| match a.write(cell, w.id, newest, &cleaned.cloud) {
-        Ok(p) => Some(p.display().to_string()),
-        Err(e) => {
-            tracing::warn!("Window {} was not archived: {e}.", w.id);
-            None
-        }
-    });
+    let (archived, archive_error) =
+        match archive.map(|a| a.write(cell, w.id, newest, &cleaned.cloud)) {
+            None => (None, None),
+            Some(Ok(p)) => (Some(p.display().to_string()), None),
+            Some(Err(e)) => {
+                tracing::warn!("Window {} was not archived: {e}.", w.id);
+                (None, Some(e.to_string()))
+            }
+        };
     let c = cleaned.counts;
-    Ok(SegmentedWindow {
+    let msg = SegmentedWindow {
         header: layerguard_wire::msg::Header {
             stamp_ns: newest,
             seq: 0,
@@ -321,7 +335,8 @@ fn clean_window(
         clean_ms: cleaned.timings.total().as_secs_f32() * 1e3,
         archive: archived,
         points: points::pack_xyz(&cleaned.cloud.points),
-    })
+    };
+    Ok((msg, archive_error))
 }
 
 #[cfg(test)]
