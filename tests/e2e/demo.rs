@@ -1,7 +1,10 @@
 //! The whole simulated cell, run by the real `layerguard demo` (every emulator and service
-//! its own process, Zenoh on loopback): a bulge pauses the robot after it was scanned, and
-//! the same scene without the bulge is printed to the end with no pause.
+//! its own process, Zenoh on loopback): a bulge pauses the robot after it was scanned, also
+//! with the cleaning stage slowed to half speed, and the same scene without the bulge is
+//! printed to the end with no pause.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use layerguard_tests::{Proc, bin, wait_until, workspace_root};
@@ -9,6 +12,53 @@ use serde_json::Value;
 
 /// The demo's JSON summary, its output, and the planner's log; the demo exited 0.
 fn demo(scene: &str) -> anyhow::Result<(Value, String, String)> {
+    demo_slowed(scene, None).map(|(v, text, planner, _)| (v, text, planner))
+}
+
+/// The pid of the running process whose program is `layerguard-<name>`, if any.
+fn pid_of(name: &str) -> Option<i32> {
+    let program = format!("layerguard-{name}");
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+        let pid: i32 = e.file_name().to_str()?.parse().ok()?;
+        let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
+        let argv0 = cmdline.split(|b| *b == 0).next()?;
+        std::path::Path::new(std::str::from_utf8(argv0).ok()?)
+            .file_name()
+            .is_some_and(|f| f == program.as_str())
+            .then_some(pid)
+    })
+}
+
+/// Halves the speed of service `name` of the running demo until `done`: stopped (SIGSTOP)
+/// and continued (SIGCONT) every 25 ms. Returns the stop-and-go cycles done.
+fn slow_down(name: String, done: Arc<AtomicBool>) -> Arc<AtomicU64> {
+    let cycles = Arc::new(AtomicU64::new(0));
+    let count = cycles.clone();
+    std::thread::spawn(move || {
+        use rustix::process::{Pid, Signal, kill_process};
+        let mut pid = None;
+        while !done.load(Ordering::Relaxed) {
+            let Some(p) = pid.or_else(|| pid_of(&name).and_then(Pid::from_raw)) else {
+                std::thread::sleep(Duration::from_millis(10));
+                continue;
+            };
+            if kill_process(p, Signal::STOP).is_err() {
+                pid = None;
+                continue;
+            }
+            pid = Some(p);
+            std::thread::sleep(Duration::from_millis(25));
+            let _ = kill_process(p, Signal::CONT);
+            count.fetch_add(1, Ordering::Relaxed);
+            std::thread::sleep(Duration::from_millis(25));
+        }
+    });
+    cycles
+}
+
+/// [`demo`], with service `slow` (if given) run at half speed; also returns the slow-down's
+/// stop-and-go cycles.
+fn demo_slowed(scene: &str, slow: Option<&str>) -> anyhow::Result<(Value, String, String, u64)> {
     let dir = tempfile::tempdir()?;
     let out = dir.path().join("out");
     let root = workspace_root();
@@ -28,7 +78,12 @@ fn demo(scene: &str) -> anyhow::Result<(Value, String, String)> {
     let log = dir.path().join("demo");
     std::fs::create_dir_all(&log)?;
     let mut p = Proc::start("demo", &bin("layerguard"), &args, &log)?;
-    let status = p.wait_exit(Duration::from_secs(240))?;
+    let done = Arc::new(AtomicBool::new(false));
+    let cycles = slow.map(|name| slow_down(name.to_owned(), done.clone()));
+    let status = p.wait_exit(Duration::from_secs(240));
+    done.store(true, Ordering::Relaxed);
+    let status = status?;
+    let cycles = cycles.map_or(0, |c| c.load(Ordering::Relaxed));
     let text = p.log_text();
     anyhow::ensure!(
         status.success(),
@@ -53,7 +108,7 @@ fn demo(scene: &str) -> anyhow::Result<(Value, String, String)> {
         },
     )?;
     let planner = std::fs::read_to_string(out.join("logs/planner.log")).unwrap_or_default();
-    Ok((v, text, planner))
+    Ok((v, text, planner, cycles))
 }
 
 #[test]
@@ -121,6 +176,24 @@ fn a_bulge_pauses_the_robot_after_it_was_scanned() -> anyhow::Result<()> {
         "planner: {planner}"
     );
     assert!(v["profiles"].as_u64().unwrap_or(0) > 500, "{text}");
+    Ok(())
+}
+
+#[test]
+fn a_bulge_still_pauses_the_robot_with_the_cleaning_stage_at_half_speed() -> anyhow::Result<()> {
+    let (v, text, _, cycles) = demo_slowed("deploy/sim/bulge.toml", Some("cleaning"))?;
+    // Cleaning at half speed from its start to the pause: 20 stop-and-go cycles a second.
+    assert!(cycles > 100, "cleaning was slowed {cycles} times");
+    assert_eq!(v["outcome"], "paused_after_defect", "{text}");
+    assert_eq!(v["defects_found"][0]["class"], "Bulge", "{text}");
+    let emu = &v["emulator"];
+    assert_eq!(emu["moving"], false, "{text}");
+    assert_eq!(emu["laser_on"], false, "{text}");
+    assert_eq!(emu["laser_power"].as_f64(), Some(0.0), "{text}");
+    eprintln!(
+        "half-speed cleaning: pause acknowledged {} ms after the bulge's last scan",
+        v["pause"]["latency_from_last_cover_ms"]
+    );
     Ok(())
 }
 
