@@ -31,6 +31,8 @@ const ALERT_INBOX: u16 = 9095;
 /// Containers of the offline stack: compose.yaml's services without Grafana (the planner's
 /// included: it has exited at the pause; and the certs job, done before the router started).
 const CONTAINERS: usize = 14;
+/// The services' metrics ports on the host, in [`SERVICES`]' order.
+const METRICS_PORTS: [u16; 6] = [9101, PROFILER, 9103, 9104, 9105, ALERTING];
 const SERVICES: [&str; 6] = [
     "robot-io",
     "profiler",
@@ -267,7 +269,57 @@ fn scenario(project: &Project) -> anyhow::Result<()> {
         CONTAINERS,
         "every container ran: {restarts:?}"
     );
+    sigkill_every_service(project)?;
     eprintln!("scenario: {:.1} s", t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// Each of the six services killed with SIGKILL from the host (a crash, not `docker kill`,
+/// which compose counts as a stop by hand): compose's `restart: unless-stopped` starts every
+/// one again, and each serves its metrics again on its port.
+fn sigkill_every_service(project: &Project) -> anyhow::Result<()> {
+    let t = Instant::now();
+    for service in SERVICES {
+        let id = project.container(service)?;
+        let out = deploy_support::run(std::process::Command::new("docker").args([
+            "inspect",
+            "--format",
+            "{{.State.Pid}}",
+            &id,
+        ]))?;
+        let pid = String::from_utf8_lossy(&out.stdout).trim().to_owned();
+        deploy_support::run(std::process::Command::new("kill").args(["-KILL", &pid]))?;
+    }
+    wait_for(
+        Duration::from_secs(120),
+        "compose to restart every killed service",
+        || {
+            let restarts = project.restarts().map_err(|e| format!("{e:#}"))?;
+            let waiting: Vec<&str> = SERVICES
+                .iter()
+                .zip(METRICS_PORTS)
+                .filter(|(service, port)| {
+                    // Compose v2 names containers <project>-<service>-1, v1 <project>_<service>_1.
+                    let restarted = restarts.iter().any(|(name, n, _)| {
+                        *n >= 1
+                            && (name.ends_with(&format!("-{service}-1"))
+                                || name.ends_with(&format!("_{service}_1")))
+                    });
+                    !restarted || http_get(*port, "/metrics").is_err()
+                })
+                .map(|(service, _)| *service)
+                .collect();
+            if waiting.is_empty() {
+                Ok(Some(()))
+            } else {
+                Err(format!("not back yet: {waiting:?}; {restarts:?}"))
+            }
+        },
+    )?;
+    eprintln!(
+        "every service SIGKILLed and restarted by compose in {:.1} s",
+        t.elapsed().as_secs_f64()
+    );
     Ok(())
 }
 

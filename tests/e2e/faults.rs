@@ -24,17 +24,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use layerguard_tests::robot::{
-    RobotPorts, command, outputs_read_zero, pause, robot_emulator, robot_io,
+    Bus, RobotPorts, command, outputs_read_zero, pause, robot_emulator, robot_io,
 };
 use layerguard_tests::{
-    Collected, Router, client_session, emulator_state, free_port, http_get, metric, service,
-    wait_until, workspace_root,
+    BlockChunks, Collected, Router, client_session, emulator_state, free_port, http_get, metric,
+    service, wait_until, workspace_root,
 };
-use layerguard_wire::msg::{
-    CloudChunk, CommandReply, Header, ProfileSpan, RobotState, SegmentedWindow,
-};
-use layerguard_wire::nalgebra::Point3;
-use layerguard_wire::{Cell, encode, now_ns, points};
+use layerguard_wire::encode;
+use layerguard_wire::msg::{CommandReply, RobotState, SegmentedWindow};
 
 /// The laser outputs of the stock OpenLMD map, which a pause must leave at 0.
 const LASER_OUTPUTS: [&str; 4] = [
@@ -107,13 +104,14 @@ fn printing_past_the_grace(p: &RobotPorts) -> anyhow::Result<()> {
 #[test]
 fn a_watched_service_killed_mid_print_pauses_the_robot_and_comes_back_on_its_restart()
 -> anyhow::Result<()> {
-    let dir = tempfile::tempdir()?;
-    let router = Router::start(dir.path())?;
-    let p = RobotPorts::free();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
-    let cell = Cell::new("fault2")?;
+    let Bus {
+        dir,
+        router,
+        p,
+        rt,
+        session,
+        cell,
+    } = Bus::new("fault2")?;
     let _emu = robot_emulator(&p, dir.path(), &[])?;
     let config = workspace_root().join("deploy/config/alerting.toml");
     let port = free_port();
@@ -134,7 +132,6 @@ fn a_watched_service_killed_mid_print_pauses_the_robot_and_comes_back_on_its_res
         free_port(),
         dir.path(),
     )?;
-    let session = rt.block_on(client_session(&router))?;
     wait_until(Duration::from_secs(20), "alerting's token again", || {
         rt.block_on(async {
             let replies = session
@@ -156,16 +153,16 @@ fn a_watched_service_killed_mid_print_pauses_the_robot_and_comes_back_on_its_res
 #[test]
 fn the_router_killed_mid_print_pauses_the_robot_and_the_cell_recovers_when_it_returns()
 -> anyhow::Result<()> {
-    let dir = tempfile::tempdir()?;
-    let mut router = Router::start(dir.path())?;
-    let p = RobotPorts::free();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
-    let cell = Cell::new("fault1")?;
+    let Bus {
+        dir,
+        mut router,
+        p,
+        rt,
+        session,
+        cell,
+    } = Bus::new("fault1")?;
     let _emu = robot_emulator(&p, dir.path(), &[])?;
     // This test stands for the analysis side: it holds alerting's token.
-    let session = rt.block_on(client_session(&router))?;
     let token = rt
         .block_on(async {
             session
@@ -250,13 +247,14 @@ impl Blackhole {
 #[test]
 fn a_blackholed_logger_link_is_seen_given_up_and_found_again_and_a_pause_still_runs()
 -> anyhow::Result<()> {
-    let dir = tempfile::tempdir()?;
-    let router = Router::start(dir.path())?;
-    let p = RobotPorts::free();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
-    let cell = Cell::new("fault3")?;
+    let Bus {
+        dir,
+        router,
+        p,
+        rt,
+        session,
+        cell,
+    } = Bus::new("fault3")?;
     let _emu = robot_emulator(&p, dir.path(), &[])?;
     let link = Blackhole::start(p.logger)?;
     // robot-io reads the logger through the proxy.
@@ -264,7 +262,6 @@ fn a_blackholed_logger_link_is_seen_given_up_and_found_again_and_a_pause_still_r
         logger: link.port,
         ..p
     };
-    let session = rt.block_on(client_session(&router))?;
     let states = rt.block_on(Collected::<RobotState>::on(&session, cell.robot_state()))?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let mut rio = robot_io(&through, &router, "fault3", "", dir.path())?;
@@ -357,10 +354,16 @@ fn whole_binary_pcd(path: &std::path::Path) -> anyhow::Result<bool> {
 #[test]
 fn a_full_archive_disk_loses_no_window_counts_each_unarchived_one_and_leaves_no_partial_file()
 -> anyhow::Result<()> {
-    let dir = tempfile::tempdir()?;
+    let Bus {
+        dir,
+        router,
+        rt,
+        session,
+        cell,
+        ..
+    } = Bus::new("disk1")?;
     let d = dir.path();
     let disk = SmallDisk::mount(&d.join("archive"), "192k")?;
-    let router = Router::start(d)?;
     std::fs::write(
         d.join("cleaning.toml"),
         format!(
@@ -370,46 +373,20 @@ fn a_full_archive_disk_loses_no_window_counts_each_unarchived_one_and_leaves_no_
     )?;
     let m = free_port();
     let _svc = service("cleaning", &router, "disk1", &d.join("cleaning.toml"), m, d)?;
-    let cell = Cell::new("disk1")?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
-    let session = rt.block_on(client_session(&router))?;
     let out = rt.block_on(Collected::<SegmentedWindow>::on(
         &session,
         cell.cloud_segmented(),
     ))?;
     // A block top 10 mm above a substrate, 10 profiles x 200 points a chunk, one chunk every
     // 40 ms: about 40 kB a window archived, so the disk fills after a few.
-    let (profiles, width) = (10usize, 200usize);
-    let chunk_points: Vec<Point3<f32>> = (0..profiles * width)
-        .map(|i| {
-            let (u, v) = ((i / width) as f32 * 0.05, (i % width) as f32 * 0.1 - 10.0);
-            Point3::new(u, v, if v.abs() < 6.0 { 10.0 } else { 0.0 })
-        })
-        .collect();
-    let bytes = points::pack_xyz(&chunk_points);
+    let mut chunks = BlockChunks::new(10, 200);
     let key = cell.cloud_workpiece();
     let failures = |t: &str| metric(t, "layerguard_cleaning_archive_failures_total");
-    let mut seq = 0u64;
     wait_until(
         Duration::from_secs(60),
         "windows cleaned on a full archive disk",
         || {
-            let t = now_ns();
-            let chunk = CloudChunk {
-                header: Header { stamp_ns: t, seq },
-                profiles: (0..profiles)
-                    .map(|p| ProfileSpan {
-                        offset: (p * width) as u32,
-                        stamp_ns: t,
-                        odometer_mm: (seq as usize * profiles + p) as f64 * 0.05,
-                    })
-                    .collect(),
-                max_pose_gap_ns: 0,
-                points: bytes.clone(),
-            };
-            seq += 1;
+            let chunk = chunks.next_chunk();
             let _ = rt.block_on(async { session.put(&key, encode(&chunk)).await });
             std::thread::sleep(Duration::from_millis(40));
             http_get(m, "/metrics")

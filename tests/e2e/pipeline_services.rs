@@ -6,12 +6,11 @@
 use std::time::Duration;
 
 use layerguard_tests::{
-    Collected, Proc, Router, bin, emulator_state, free_port, http_get, metric, service, wait_until,
-    workspace_root,
+    BlockChunks, Collected, Proc, Router, bin, emulator_state, free_port, http_get, metric,
+    service, wait_until, workspace_root,
 };
-use layerguard_wire::msg::{CloudChunk, Header, Profile, ProfileSpan, SegmentedWindow};
-use layerguard_wire::nalgebra::Point3;
-use layerguard_wire::{Cell, encode, now_ns, points};
+use layerguard_wire::msg::{Profile, SegmentedWindow};
+use layerguard_wire::{Cell, encode};
 
 fn args(list: &[&str]) -> Vec<String> {
     list.iter().map(|s| s.to_string()).collect()
@@ -207,16 +206,8 @@ fn an_overloaded_cleaning_service_drops_whole_windows_and_counts_them() -> anyho
     ))?;
 
     // A block top 10 mm above a substrate, 100 profiles x 400 points per chunk.
-    let (profiles, width) = (100usize, 400usize);
-    let chunk_points: Vec<Point3<f32>> = (0..profiles * width)
-        .map(|i| {
-            let (u, v) = ((i / width) as f32 * 0.05, (i % width) as f32 * 0.1 - 20.0);
-            Point3::new(u, v, if v.abs() < 12.0 { 10.0 } else { 0.0 })
-        })
-        .collect();
-    let bytes = points::pack_xyz(&chunk_points);
+    let mut chunks = BlockChunks::new(100, 400);
     let key = cell.cloud_workpiece();
-    let mut seq = 0u64;
     let dropped = "layerguard_cleaning_windows_dropped_total{reason=\"behind\"}";
     const BURST: usize = 8;
     wait_until(
@@ -226,20 +217,7 @@ fn an_overloaded_cleaning_service_drops_whole_windows_and_counts_them() -> anyho
             // A burst of chunks per poll: every 50 ms window gets far more points than the
             // worker cleans in 50 ms, however fast this machine is.
             for _ in 0..BURST {
-                let t = now_ns();
-                let chunk = CloudChunk {
-                    header: Header { stamp_ns: t, seq },
-                    profiles: (0..profiles)
-                        .map(|p| ProfileSpan {
-                            offset: (p * width) as u32,
-                            stamp_ns: t,
-                            odometer_mm: (seq as usize * profiles + p) as f64 * 0.05,
-                        })
-                        .collect(),
-                    max_pose_gap_ns: 0,
-                    points: bytes.clone(),
-                };
-                seq += 1;
+                let chunk = chunks.next_chunk();
                 let _ = rt.block_on(async { session.put(&key, encode(&chunk)).await });
             }
             http_get(m, "/metrics")
@@ -254,7 +232,7 @@ fn an_overloaded_cleaning_service_drops_whole_windows_and_counts_them() -> anyho
     // Every window published holds whole chunks: none lost points it did not report.
     for w in out.all() {
         assert_eq!(
-            w.counts.input % (profiles * width) as u64,
+            w.counts.input % chunks.points_per_chunk() as u64,
             0,
             "window {} has {} points",
             w.window,

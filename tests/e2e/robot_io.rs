@@ -8,7 +8,7 @@ use std::net::TcpListener;
 use std::time::Duration;
 
 use layerguard_tests::robot::{
-    RobotPorts, command, outputs_read_zero, pause, robot_emulator, robot_io, stream_job,
+    Bus, RobotPorts, command, outputs_read_zero, pause, robot_emulator, robot_io, stream_job,
     streamed_emulator,
 };
 use layerguard_tests::{
@@ -16,36 +16,6 @@ use layerguard_tests::{
 };
 use layerguard_wire::msg::{CommandReply, Motion, RobotState, SafeCommand};
 use layerguard_wire::{Cell, encode, now_ns};
-
-/// A router, free ports, a runtime and a client session for cell `name`: what every test
-/// here starts from.
-struct Bus {
-    dir: tempfile::TempDir,
-    router: Router,
-    p: RobotPorts,
-    rt: tokio::runtime::Runtime,
-    session: zenoh::Session,
-    cell: Cell,
-}
-
-impl Bus {
-    fn new(name: &str) -> anyhow::Result<Self> {
-        let dir = tempfile::tempdir()?;
-        let router = Router::start(dir.path())?;
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .enable_all()
-            .build()?;
-        let session = rt.block_on(layerguard_tests::client_session(&router))?;
-        Ok(Self {
-            dir,
-            router,
-            p: RobotPorts::free(),
-            rt,
-            session,
-            cell: Cell::new(name)?,
-        })
-    }
-}
 
 #[test]
 fn state_flows_and_a_pause_stops_the_robot_with_the_laser_outputs_off() -> anyhow::Result<()> {

@@ -444,3 +444,58 @@ mod tests {
         assert_eq!(metric(text, "layerguard_c"), None);
     }
 }
+
+/// Workpiece-frame chunks over a block top 10 mm above a substrate, as pose fusion would
+/// publish them: `profiles` profiles of `width` points 0.1 mm apart across (the middle 60 %
+/// on the top, the rest on the substrate), profiles 0.05 mm apart along, numbered from 0.
+pub struct BlockChunks {
+    profiles: usize,
+    width: usize,
+    points: Vec<u8>,
+    seq: u64,
+}
+
+impl BlockChunks {
+    /// Chunks of `profiles` x `width` points.
+    pub fn new(profiles: usize, width: usize) -> Self {
+        let half = width as f32 * 0.05;
+        let points: Vec<layerguard_wire::nalgebra::Point3<f32>> = (0..profiles * width)
+            .map(|i| {
+                let (u, v) = ((i / width) as f32 * 0.05, (i % width) as f32 * 0.1 - half);
+                let z = if v.abs() < 0.6 * half { 10.0 } else { 0.0 };
+                layerguard_wire::nalgebra::Point3::new(u, v, z)
+            })
+            .collect();
+        Self {
+            profiles,
+            width,
+            points: layerguard_wire::points::pack_xyz(&points),
+            seq: 0,
+        }
+    }
+
+    /// Points in one chunk.
+    pub fn points_per_chunk(&self) -> usize {
+        self.profiles * self.width
+    }
+
+    /// The next chunk, stamped now, its profiles' odometer going on from the last one's.
+    pub fn next_chunk(&mut self) -> layerguard_wire::msg::CloudChunk {
+        use layerguard_wire::msg::{CloudChunk, Header, ProfileSpan};
+        let t = layerguard_wire::now_ns();
+        let seq = self.seq;
+        self.seq += 1;
+        CloudChunk {
+            header: Header { stamp_ns: t, seq },
+            profiles: (0..self.profiles)
+                .map(|p| ProfileSpan {
+                    offset: (p * self.width) as u32,
+                    stamp_ns: t,
+                    odometer_mm: (seq as usize * self.profiles + p) as f64 * 0.05,
+                })
+                .collect(),
+            max_pose_gap_ns: 0,
+            points: self.points.clone(),
+        }
+    }
+}

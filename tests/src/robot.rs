@@ -174,3 +174,40 @@ pub fn command(
     })?;
     reply.ok_or_else(|| anyhow::anyhow!("no reply"))
 }
+
+/// A router, free ports, a runtime and a client session for cell `name`: what every test
+/// with the robot starts from.
+pub struct Bus {
+    /// Logs and configs.
+    pub dir: tempfile::TempDir,
+    /// The router.
+    pub router: Router,
+    /// The robot's ports.
+    pub p: RobotPorts,
+    /// A runtime for the client session.
+    pub rt: tokio::runtime::Runtime,
+    /// A client session of the router, as the observer.
+    pub session: zenoh::Session,
+    /// The cell.
+    pub cell: Cell,
+}
+
+impl Bus {
+    /// A plain router (no ACL) and the rest, for cell `name`.
+    pub fn new(name: &str) -> anyhow::Result<Self> {
+        let dir = tempfile::tempdir()?;
+        let router = crate::Router::start(dir.path())?;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()?;
+        let session = rt.block_on(crate::client_session(&router))?;
+        Ok(Self {
+            dir,
+            router,
+            p: RobotPorts::free(),
+            rt,
+            session,
+            cell: Cell::new(name)?,
+        })
+    }
+}
