@@ -30,9 +30,9 @@ DROPS = re.compile(r"^(layerguard_\w*(dropped|rejected|failed|failures|over_dead
 
 
 def scene(minutes):
-    """clean.toml with a 140 mm long part and as many 25 mm/s passes as fill `minutes`."""
+    """clean.toml with as many 40 mm passes at 25 mm/s as fill `minutes` (the part up to 140 mm wide)."""
     text = open("deploy/sim/clean.toml").read()
-    length, overrun, speed = 140.0, 40.0, 25.0
+    length, overrun, speed = 40.0, 40.0, 25.0
     passes = max(2, int(minutes * 60 * speed / (length + 2 * overrun)))
     width = min(140.0, 2.5 * passes)
     pitch = width / passes
