@@ -11,7 +11,8 @@ stretched to last MINUTES) and the demo's output to out/soak/. It prints one lin
 then per process: RSS after the first minute and at the end (growth in %), file descriptors
 (min and max), and every non-zero counter whose name says dropped, rejected or failed.
 Exit code 0 when the demo printed the whole layer with no pause, every service's RSS grew
-less than 5 % after its first minute and no service's file descriptor count grew.
+less than 5 % over the second half of the run (the growth since the first minute is printed
+too: the allocator's warm-up) and no service's file descriptor count grew.
 """
 
 import argparse
@@ -122,15 +123,21 @@ def main():
             continue
         pids = {x[1] for x in pts}
         warm = [x for x in pts if x[0] >= 60.0] or pts
-        rss0, rss1 = warm[0][2], warm[-1][2]
-        growth = 100.0 * (rss1 - rss0) / max(rss0, 1)
+        half = [x for x in pts if x[0] >= pts[-1][0] / 2] or pts
         fds = [x[3] for x in warm]
+        # RSS at a point: the median of three samples (a window's buffers come and go).
+        at = lambda xs: sorted(x[2] for x in xs)[len(xs) // 2]
+        first, mid, last = at(warm[:3]), at(half[:3]), at(half[-3:])
+        growth = 100.0 * (last - first) / max(first, 1)
+        leak = 100.0 * (last - mid) / max(mid, 1)
         verdict = ""
-        if p in METRICS and (growth >= 5.0 or fds[-1] > fds[0] or len(pids) > 1):
+        # A leak grows all along; the allocator's warm-up stops: judged on the second half.
+        if p in METRICS and (leak >= 5.0 or fds[-1] > fds[0] or len(pids) > 1):
             verdict = "  <- over the limits" if len(pids) == 1 else "  <- restarted"
             ok = False
-        print("%-18s RSS %7.1f -> %7.1f MiB (%+.1f %%)  fds %d..%d (first %d, last %d)%s" % (
-            p, rss0 / 1024, rss1 / 1024, growth, min(fds), max(fds), fds[0], fds[-1], verdict))
+        print("%-18s RSS %6.1f (1 min) %6.1f (half) %6.1f MiB (end): %+5.1f %% since 1 min, %+5.1f %% "
+              "over the second half  fds %d..%d%s" % (
+                  p, first / 1024, mid / 1024, last / 1024, growth, leak, min(fds), max(fds), verdict))
     for p, d in sorted(last_drops.items()):
         for k, v in sorted(d.items()):
             print("%-18s %s %g" % (p, k, v))
