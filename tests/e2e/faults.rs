@@ -24,7 +24,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use layerguard_tests::robot::{
-    Bus, RobotPorts, command, outputs_read_zero, pause, robot_emulator, robot_io,
+    Bus, LASER_OUTPUTS, RobotPorts, command, outputs_read_zero, pause, robot_emulator, robot_io,
 };
 use layerguard_tests::{
     BlockChunks, Collected, Router, client_session, emulator_state, free_port, http_get, metric,
@@ -32,14 +32,6 @@ use layerguard_tests::{
 };
 use layerguard_wire::encode;
 use layerguard_wire::msg::{CommandReply, RobotState, SegmentedWindow};
-
-/// The laser outputs of the stock OpenLMD map, which a pause must leave at 0.
-const LASER_OUTPUTS: [&str; 4] = [
-    "GO_FL_PotenciaLaser1",
-    "TdoLaserOn",
-    "TdoPStartStat",
-    "Do_FL_RayoLaserEnc",
-];
 
 /// robot-io for `cell` whose fail-safe watches `alerting`, with a grace and an absence of 1 s.
 fn robot_io_watching_alerting(

@@ -8,8 +8,8 @@ use std::net::TcpListener;
 use std::time::Duration;
 
 use layerguard_tests::robot::{
-    Bus, RobotPorts, command, outputs_read_zero, pause, robot_emulator, robot_io, stream_job,
-    streamed_emulator,
+    Bus, LASER_OUTPUTS, RobotPorts, command, outputs_read_zero, pause, robot_emulator, robot_io,
+    stream_job, streamed_emulator,
 };
 use layerguard_tests::{
     Collected, Proc, Router, bin, emulator_io, emulator_state, http_get, metric, wait_until,
@@ -56,15 +56,7 @@ fn state_flows_and_a_pause_stops_the_robot_with_the_laser_outputs_off() -> anyho
         !e.moving && !e.laser_on && e.laser_power == 0.0,
         "read back from the emulator: {e:?}"
     );
-    outputs_read_zero(
-        p.sim_link,
-        &[
-            "GO_FL_PotenciaLaser1",
-            "TdoLaserOn",
-            "TdoPStartStat",
-            "Do_FL_RayoLaserEnc",
-        ],
-    )?;
+    outputs_read_zero(p.sim_link, &LASER_OUTPUTS)?;
     wait_until(
         Duration::from_secs(10),
         "robot-io to report the stop",

@@ -126,6 +126,14 @@ pub fn stream_job(
     Ok(send)
 }
 
+/// The laser outputs of the stock OpenLMD IO map, which a pause must leave at 0.
+pub const LASER_OUTPUTS: [&str; 4] = [
+    "GO_FL_PotenciaLaser1",
+    "TdoLaserOn",
+    "TdoPStartStat",
+    "Do_FL_RayoLaserEnc",
+];
+
 /// The emulator's outputs `names` all read 0 in its IO table (read back on its sim link):
 /// an error naming the first that does not, with the whole table.
 pub fn outputs_read_zero(sim_link: u16, names: &[&str]) -> anyhow::Result<()> {
