@@ -76,6 +76,29 @@ tests:
                 robot-io did not acknowledge a pause before its deadline: the robot may still be
                 printing over a defect. Stop the cell by hand.
 
+  # NoSurfaceInView: alerting's NoSurface warning, the first of its kind.
+  - interval: 15s
+    input_series:
+      - series: 'layerguard_alerting_alerts_total{job="layerguard",instance="alerting:9106",cell="cell-1",service="alerting",kind="no_surface",severity="warning"}'
+        values: '_x8 1x40'
+    alert_rule_test:
+      - eval_time: 1m
+        alertname: NoSurfaceInView
+        exp_alerts: []
+      - eval_time: 3m
+        alertname: NoSurfaceInView
+        exp_alerts:
+          - exp_labels: {severity: warning, cell: cell-1}
+            exp_annotations:
+              summary: "Cell cell-1 printed with no part top in view"
+              description: >-
+                The laser was on while the profiler saw no part top for longer than alerting's
+                max_blind_s: what was deposited then went uninspected. Check the sensor's
+                alignment and window, and the scan path against the part.
+      - eval_time: 9m
+        alertname: NoSurfaceInView
+        exp_alerts: []
+
   # PipelineDown: while alerting's gauge is 1, and not after.
   - interval: 15s
     input_series:

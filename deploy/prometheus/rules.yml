@@ -39,6 +39,23 @@ groups:
             robot-io did not acknowledge a pause before its deadline: the robot may still be
             printing over a defect. Stop the cell by hand.
 
+      # Fires for 5 minutes after alerting's NoSurface warning: the laser was on with no
+      # part top in view for longer than its max_blind_s (no pause: the overrun past a
+      # part's end is blind by design).
+      - alert: NoSurfaceInView
+        expr: >
+          sum by (cell) (increase(layerguard_alerting_alerts_total{kind="no_surface"}[5m])) > 0
+          or sum by (cell) (layerguard_alerting_alerts_total{kind="no_surface"}
+            unless layerguard_alerting_alerts_total{kind="no_surface"} offset 5m) > 0
+        labels:
+          severity: warning
+        annotations:
+          summary: "Cell {{ $labels.cell }} printed with no part top in view"
+          description: >-
+            The laser was on while the profiler saw no part top for longer than alerting's
+            max_blind_s: what was deposited then went uninspected. Check the sensor's
+            alignment and window, and the scan path against the part.
+
       - alert: PipelineDown
         expr: max by (cell) (layerguard_alerting_pipeline_down) == 1
         labels:

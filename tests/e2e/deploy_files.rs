@@ -89,9 +89,10 @@ fn duration_s(s: &str) -> Option<u64> {
 
 // ---------------------------------------------------------------- Prometheus
 
-const ALERTS: [&str; 6] = [
+const ALERTS: [&str; 7] = [
     "DefectFound",
     "PauseNotAcknowledged",
+    "NoSurfaceInView",
     "PipelineDown",
     "ProfilesDropped",
     "WindowsDropped",
@@ -602,7 +603,7 @@ fn the_grafana_provisioning_is_well_formed_and_its_queries_parse() -> anyhow::Re
         assert!(all.contains(needed), "no panel shows {needed}");
     }
 
-    // Grafana-managed rules: the same six conditions as Prometheus's rules.
+    // Grafana-managed rules: the same seven conditions as Prometheus's rules.
     let rules = grafana_rules(&uid)?;
     let prom = prometheus_alerts()?;
     assert_eq!(rules.len(), ALERTS.len(), "{:?}", rules.keys());
@@ -1268,13 +1269,14 @@ fn alertmanager_routes_critical_alerts_to_the_pager_and_inhibits_service_down() 
             .to_owned())
     };
     let alerts = prometheus_alerts()?;
-    assert!(alerts.len() >= 7, "{alerts:?}");
+    assert!(alerts.len() >= 8, "{alerts:?}");
     for (name, severity) in [
         ("DefectFound", "critical"),
         ("PauseNotAcknowledged", "critical"),
         ("PipelineDown", "critical"),
         ("ServiceDown", "critical"),
         ("ProfilesDropped", "warning"),
+        ("NoSurfaceInView", "warning"),
     ] {
         assert!(alerts.contains_key(name), "rules.yml has no {name}");
         let receiver = routes(&[

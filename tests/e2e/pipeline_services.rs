@@ -256,3 +256,165 @@ fn an_overloaded_cleaning_service_drops_whole_windows_and_counts_them() -> anyho
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
 }
+
+/// The laser line past the part's end (over empty space, out of the measuring range) sees
+/// no part top for seconds while the laser is on. Cleaning, inspector and alerting, as
+/// processes: every such window is still reported (`surface_points` 0), so alerting takes
+/// the pipeline for alive and does not pause; once the laser has been on for `max_blind_s`
+/// with nothing in view it warns once (`NoSurface`); a part top in view again is judged as
+/// usual. (A 140 mm-wide part printed to the edge of its substrate paused the whole
+/// simulated cell with the fail-safe before: the windows past the edge were cleaning
+/// failures, no report came for 5 s, and alerting took the silence for a dead pipeline.)
+#[test]
+fn windows_with_nothing_in_view_are_reported_and_warned_of_but_never_pause() -> anyhow::Result<()> {
+    use layerguard_wire::msg::{
+        Alert, AlertKind, CloudChunk, DefectReport, Header, Motion, Pose, ProfileSpan,
+        RobotCommand, RobotState,
+    };
+    let dir = tempfile::tempdir()?;
+    let d = dir.path();
+    let router = Router::start(d)?;
+    let cell_id = "blind1";
+    std::fs::write(
+        d.join("cleaning.toml"),
+        "[window]\nmode = \"timer\"\nperiod_s = 0.25\n",
+    )?;
+    std::fs::write(d.join("inspector.toml"), "")?;
+    std::fs::write(
+        d.join("alerting.toml"),
+        "[rules.watch]\nservices = [\"cleaning\", \"inspector\"]\nstartup_grace_s = 0.0\n\
+         max_report_silence_s = 1.0\nmax_blind_s = 2.0\n",
+    )?;
+    let (mc, mi, ma) = (free_port(), free_port(), free_port());
+    let _cleaning = service(
+        "cleaning",
+        &router,
+        cell_id,
+        &d.join("cleaning.toml"),
+        mc,
+        d,
+    )?;
+    let _inspector = service(
+        "inspector",
+        &router,
+        cell_id,
+        &d.join("inspector.toml"),
+        mi,
+        d,
+    )?;
+    let _alerting = service(
+        "alerting",
+        &router,
+        cell_id,
+        &d.join("alerting.toml"),
+        ma,
+        d,
+    )?;
+    let cell = Cell::new(cell_id)?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let session = rt.block_on(layerguard_tests::client_session(&router))?;
+    let reports = rt.block_on(Collected::<DefectReport>::on(
+        &session,
+        cell.defect_report(),
+    ))?;
+    let alerts = rt.block_on(Collected::<Alert>::on(&session, cell.alerts()))?;
+    let commands = rt.block_on(Collected::<RobotCommand>::on(
+        &session,
+        cell.robot_command(),
+    ))?;
+
+    // Printing (the state robot-io would publish) while the line sees nothing: chunks of
+    // 20 profiles with no valid point, every 10 ms, for 4 s.
+    let put = |key: String, bytes: Vec<u8>| rt.block_on(async { session.put(&key, bytes).await });
+    let state = |seq: u64| RobotState {
+        header: Header {
+            stamp_ns: layerguard_wire::now_ns(),
+            seq,
+        },
+        joints: [0.0; 6],
+        positioner: None,
+        tcp: Pose::from(&layerguard_wire::nalgebra::Isometry3::identity()),
+        motion: Motion::Moving,
+        laser_on: true,
+        laser_power: 0.8,
+    };
+    let start = std::time::Instant::now();
+    let mut seq = 0;
+    while start.elapsed() < Duration::from_secs(4) {
+        let t = layerguard_wire::now_ns();
+        let chunk = CloudChunk {
+            header: Header { stamp_ns: t, seq },
+            profiles: (0..20)
+                .map(|p| ProfileSpan {
+                    offset: 0,
+                    stamp_ns: t,
+                    odometer_mm: (seq * 20 + p) as f64 * 0.0125,
+                })
+                .collect(),
+            max_pose_gap_ns: 0,
+            points: Vec::new(),
+        };
+        put(cell.cloud_workpiece(), encode(&chunk)).map_err(|e| anyhow::anyhow!("{e}"))?;
+        put(cell.robot_state(), encode(&state(seq))).map_err(|e| anyhow::anyhow!("{e}"))?;
+        seq += 1;
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let blind = reports.all();
+    assert!(
+        blind.len() >= 8,
+        "{} reports in 4 s of 0.25 s windows",
+        blind.len()
+    );
+    assert!(
+        blind
+            .iter()
+            .all(|r| r.surface_points == 0 && r.regions.is_empty())
+    );
+    let warned: Vec<Alert> = alerts
+        .all()
+        .into_iter()
+        .filter(|a| matches!(a.kind, AlertKind::NoSurface { .. }))
+        .collect();
+    assert_eq!(warned.len(), 1, "{:?}", alerts.all());
+    assert!(
+        !alerts
+            .all()
+            .iter()
+            .any(|a| matches!(a.kind, AlertKind::PipelineDown { .. })),
+        "{:?}",
+        alerts.all()
+    );
+    assert!(
+        commands.is_empty(),
+        "a pause was sent: {:?}",
+        commands.all()
+    );
+    let text = http_get(mc, "/metrics")?;
+    assert!(
+        metric(&text, "layerguard_cleaning_windows_without_surface_total").unwrap_or(0.0) >= 8.0
+    );
+    assert_eq!(
+        metric(
+            &text,
+            "layerguard_cleaning_windows_dropped_total{reason=\"failed\"}"
+        ),
+        Some(0.0),
+        "{text}"
+    );
+
+    // The part top in view again: judged as usual.
+    let mut block = BlockChunks::new(20, 400);
+    wait_until(
+        Duration::from_secs(30),
+        "a window with a part top judged",
+        || {
+            let _ = put(cell.cloud_workpiece(), encode(&block.next_chunk()));
+            reports.all().iter().any(|r| r.surface_points > 0)
+        },
+    )?;
+    rt.block_on(async { session.close().await })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}

@@ -37,12 +37,30 @@ pub fn workspace_root() -> PathBuf {
         .unwrap_or_default()
 }
 
-/// A TCP port free on loopback right now.
+/// A port free on loopback (TCP and UDP) right now, below the kernel's ephemeral range
+/// (32768 and up): a port taken from that range by binding port 0 can be handed to another
+/// test's outgoing connection before the service meant for it binds (CI once saw a robot
+/// emulator's sim link never come up that way). Ports are tried from a per-process start
+/// so that parallel test processes do not walk the same sequence.
 pub fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .unwrap_or(0)
+    use std::sync::atomic::{AtomicU32, Ordering};
+    const LOW: u32 = 20_000;
+    const SPAN: u32 = 12_000;
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    let seed = std::process::id().wrapping_mul(2_654_435_761)
+        ^ std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.subsec_nanos())
+            .unwrap_or(0);
+    for _ in 0..SPAN {
+        let step = NEXT.fetch_add(1, Ordering::Relaxed);
+        let port = (LOW + seed.wrapping_add(step.wrapping_mul(7919)) % SPAN) as u16;
+        let tcp = TcpListener::bind(("127.0.0.1", port)).is_ok();
+        if tcp && std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
+    0
 }
 
 /// Polls `cond` every 20 ms until it holds or `timeout` passes.
@@ -114,6 +132,38 @@ impl Proc {
     /// Exit status if it has exited.
     pub fn try_status(&mut self) -> Option<ExitStatus> {
         self.child.try_wait().ok().flatten()
+    }
+
+    /// Waits until `cond` holds, at most `timeout`; fails at once, with the end of the log,
+    /// if the process exits first (a port taken, a bad flag) instead of waiting it out.
+    pub fn wait_ready(
+        &mut self,
+        timeout: Duration,
+        what: &str,
+        mut cond: impl FnMut() -> bool,
+    ) -> anyhow::Result<()> {
+        let mut exited = None;
+        let waited = wait_until(timeout, what, || {
+            exited = self.try_status();
+            exited.is_some() || cond()
+        });
+        let tail = |log: String| {
+            let lines: Vec<&str> = log.lines().collect();
+            lines[lines.len().saturating_sub(20)..].join("\n")
+        };
+        match (exited, waited) {
+            (Some(status), _) => bail!(
+                "{} exited ({status}) before {what}; its log ends:\n{}",
+                self.name,
+                tail(self.log_text())
+            ),
+            (None, Err(e)) => Err(e.context(format!(
+                "{}'s log ends:\n{}",
+                self.name,
+                tail(self.log_text())
+            ))),
+            (None, Ok(())) => Ok(()),
+        }
     }
 
     /// Waits for it to exit, at most `timeout`.
@@ -336,8 +386,8 @@ impl Router {
             args.extend(["--zenoh-config".into(), config.display().to_string()]);
             args.extend(["--certs".into(), dir.display().to_string()]);
         }
-        let proc = Proc::start(name, &bin("layerguard"), &args, log_dir)?;
-        wait_until(
+        let mut proc = Proc::start(name, &bin("layerguard"), &args, log_dir)?;
+        proc.wait_ready(
             Duration::from_secs(20),
             "the router to listen",
             || match &certs {
@@ -405,7 +455,7 @@ pub fn service(
     metrics: u16,
     dir: &Path,
 ) -> anyhow::Result<Proc> {
-    let p = Proc::start(
+    let mut p = Proc::start(
         &format!("{name}-{metrics}"),
         &bin(&format!("layerguard-{name}")),
         &[
@@ -426,7 +476,7 @@ pub fn service(
         .collect::<Vec<_>>(),
         dir,
     )?;
-    wait_until(Duration::from_secs(20), "the service's metrics", || {
+    p.wait_ready(Duration::from_secs(20), "the service's metrics", || {
         http_get(metrics, "/metrics").is_ok()
     })?;
     Ok(p)

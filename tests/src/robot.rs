@@ -45,13 +45,13 @@ pub fn robot_emulator(p: &RobotPorts, dir: &Path, extra: &[&str]) -> anyhow::Res
         p.sim_link.to_string(),
     ];
     args.extend(extra.iter().map(|a| a.to_string()));
-    let e = Proc::start(
+    let mut e = Proc::start(
         "robot-emulator",
         &bin("layerguard-robot-emulator"),
         &args,
         dir,
     )?;
-    wait_until(Duration::from_secs(20), "the emulator's sim link", || {
+    e.wait_ready(Duration::from_secs(20), "the emulator's sim link", || {
         emulator_state(p.sim_link).is_ok()
     })?;
     Ok(e)

@@ -594,7 +594,12 @@ fn summarise(
     });
     let mut reports = BTreeMap::new();
     for r in &o.reports {
-        *reports.entry(r.class.name()).or_insert(0) += 1;
+        let name = if r.surface_points == 0 {
+            "no_surface"
+        } else {
+            r.class.name()
+        };
+        *reports.entry(name).or_insert(0) += 1;
     }
     let st = o.last_state.as_ref();
     Summary {

@@ -186,6 +186,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                         AlertKind::Paused { .. } => "paused",
                         AlertKind::PipelineDown { .. } => "pipeline_down",
                         AlertKind::PipelineUp => "pipeline_up",
+                        AlertKind::NoSurface { .. } => "no_surface",
                     };
                     alerts_total
                         .with_label_values(&[label, &format!("{severity:?}").to_lowercase()])

@@ -13,6 +13,12 @@
 //!   report at least every `max_report_silence_s` while the laser is on. A missing one raises
 //!   `PipelineDown` (critical while the laser is on) and, with `fail_safe_pause`, pauses;
 //!   when all are back, `PipelineUp`.
+//! - **Nothing in view.** A report of a window with no part top (`surface_points` 0: the line
+//!   past the part, out of range) shows the pipeline alive but judges nothing: it neither
+//!   counts as a clean window nor breaks a run of defect windows. When the laser has been on
+//!   for `max_blind_s` with nothing in view, one `NoSurface` warning is raised: what is
+//!   deposited then goes uninspected. It does not pause (the overrun past a part's end is
+//!   blind by design); a part top in view again ends the episode.
 
 use std::collections::BTreeMap;
 
@@ -125,6 +131,9 @@ pub struct WatchRules {
     pub max_report_silence_s: f64,
     /// Pause when the pipeline is down while the laser is on (default true).
     pub fail_safe_pause: bool,
+    /// Longest time with the laser on and no part top in view before a `NoSurface` warning,
+    /// s (default 10; 0 is off).
+    pub max_blind_s: f64,
 }
 
 impl Default for WatchRules {
@@ -142,6 +151,7 @@ impl Default for WatchRules {
             startup_grace_s: 15.0,
             max_report_silence_s: 5.0,
             fail_safe_pause: true,
+            max_blind_s: 10.0,
         }
     }
 }
@@ -188,6 +198,7 @@ impl Rules {
             "watch.max_report_silence_s",
             self.watch.max_report_silence_s,
         )?;
+        non_neg("watch.max_blind_s", self.watch.max_blind_s)?;
         Ok(self)
     }
 }
@@ -238,6 +249,9 @@ pub struct Alerter {
     alive: BTreeMap<String, bool>,
     last_report: Option<u64>,
     down: bool,
+    /// Since when the laser has been on with no part top in view.
+    blind_since: Option<u64>,
+    blind_alerted: bool,
 }
 
 const S: f64 = 1e9;
@@ -267,6 +281,8 @@ impl Alerter {
             alive,
             last_report: None,
             down: false,
+            blind_since: None,
+            blind_alerted: false,
         }
     }
 
@@ -288,6 +304,14 @@ impl Alerter {
     /// A defect report.
     pub fn on_report(&mut self, r: &DefectReport, now: u64) -> Vec<Action> {
         self.last_report = Some(now);
+        if r.surface_points == 0 {
+            if self.laser_on {
+                self.blind_since.get_or_insert(now);
+            }
+            return Vec::new();
+        }
+        self.blind_since = None;
+        self.blind_alerted = false;
         // Regions cut off by the window's newest line are seen whole in a later window:
         // decide on the whole ones, so the location reported is the defect's, and the pause
         // comes after the defect was scanned.
@@ -397,6 +421,10 @@ impl Alerter {
     /// A robot state sample.
     pub fn on_robot_state(&mut self, s: &RobotState) {
         self.laser_on = s.laser_on;
+        if !s.laser_on {
+            // Blind with the laser off deposits nothing: the clock starts again.
+            self.blind_since = None;
+        }
         // The operator resumed: a new defect may pause again.
         if s.motion == Motion::Moving && self.pending.is_none() {
             self.paused = false;
@@ -477,6 +505,20 @@ impl Alerter {
                 message: "Pipeline back: every watched service is present.".into(),
             });
         }
+        let blind_s = self.rules.watch.max_blind_s;
+        if let Some(since) = self.blind_since {
+            let seconds = now.saturating_sub(since) as f64 / S;
+            if blind_s > 0.0 && self.laser_on && seconds > blind_s && !self.blind_alerted {
+                self.blind_alerted = true;
+                actions.push(Action::Alert {
+                    severity: Severity::Warning,
+                    kind: AlertKind::NoSurface { seconds },
+                    message: format!(
+                        "No part top in view for {seconds:.0} s with the laser on: what is deposited there goes uninspected."
+                    ),
+                });
+            }
+        }
         if self.down && self.laser_on && self.rules.watch.fail_safe_pause && !self.paused {
             actions.extend(
                 self.request_pause(now, "fail-safe: pipeline down while the laser is on".into()),
@@ -553,6 +595,17 @@ mod tests {
             layer: 20,
             model_version: "test".into(),
             identify_ms: 1.0,
+            surface_points: 5000,
+        }
+    }
+
+    /// The report of a window with no part top in view.
+    fn nothing_in_view(window: u64) -> DefectReport {
+        DefectReport {
+            surface_points: 0,
+            plane: [0.0; 4],
+            layer: 0,
+            ..report(window, DefectClass::None, 0.0)
         }
     }
 
@@ -760,6 +813,58 @@ mod tests {
             [AlertKind::PipelineUp]
         ));
         assert!(!a.pipeline_down());
+    }
+
+    #[test]
+    fn windows_with_nothing_in_view_keep_the_pipeline_up_warn_once_and_never_pause() {
+        let mut a = Alerter::new(Rules::default(), T0);
+        for s in &Rules::default().watch.services {
+            a.on_liveliness(s, true);
+        }
+        a.on_robot_state(&state(true, Motion::Moving));
+        // 30 s of windows past the part, one every 250 ms, with the laser on: far longer
+        // than the 5 s silence limit, and no pause.
+        let start = T0 + 16_000 * MS;
+        let mut raised = Vec::new();
+        for i in 0..120 {
+            let t = start + i * 250 * MS;
+            a.on_report(&nothing_in_view(i), t);
+            raised.extend(a.tick(t + MS));
+        }
+        assert!(command_id(&raised).is_none(), "{raised:?}");
+        assert!(!a.pipeline_down());
+        let blind: Vec<_> = alerts(&raised)
+            .into_iter()
+            .filter(|k| matches!(k, AlertKind::NoSurface { .. }))
+            .collect();
+        assert_eq!(blind.len(), 1, "{raised:?}");
+        let AlertKind::NoSurface { seconds } = blind[0] else {
+            unreachable!()
+        };
+        assert!((10.0..11.0).contains(seconds), "{seconds}");
+        // They do not break a run of defect windows: two windows in a row are needed,
+        // and a window with nothing in view between them does not reset the count.
+        let rules = Rules {
+            consecutive_windows: 2,
+            ..Rules::default()
+        };
+        let mut a = Alerter::new(rules, T0);
+        a.on_robot_state(&state(true, Motion::Moving));
+        assert!(
+            a.on_report(&report(1, DefectClass::Bulge, 5.0), T0)
+                .is_empty()
+        );
+        assert!(a.on_report(&nothing_in_view(2), T0 + MS).is_empty());
+        let out = a.on_report(&report(3, DefectClass::Bulge, 5.0), T0 + 2 * MS);
+        assert!(command_id(&out).is_some(), "{out:?}");
+        // And a truly silent inspector still pauses.
+        let mut a = Alerter::new(Rules::default(), T0);
+        for s in &Rules::default().watch.services {
+            a.on_liveliness(s, true);
+        }
+        a.on_robot_state(&state(true, Motion::Moving));
+        a.on_report(&nothing_in_view(1), start);
+        assert!(command_id(&a.tick(start + 6_000 * MS)).is_some());
     }
 
     #[test]

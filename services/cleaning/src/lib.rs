@@ -125,6 +125,10 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         &[],
     )?;
     let window_points = m.gauge("window_points", "Points in the last window closed.")?;
+    let empty = m.counter(
+        "windows_without_surface_total",
+        "Windows with no part top in view (published empty, not a failure).",
+    )?;
     let archive_failed = m.counter(
         "archive_failures_total",
         "Windows not archived: the write failed (disk full, no permission); each still went on.",
@@ -215,6 +219,9 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                 d.msg.header = out.header(d.msg.header.stamp_ns);
                 out.put(&d.msg).await?;
                 windows_done.inc();
+                if d.msg.points.is_empty() {
+                    empty.inc();
+                }
                 points_out.inc_by(d.msg.counts.segmented);
                 clean_time.observe(d.elapsed.as_secs_f64());
                 deadline.record(d.msg.window, d.elapsed);
@@ -300,11 +307,41 @@ fn clean_window(
     let starts: Vec<usize> = w.profiles.iter().map(|p| p.offset as usize).collect();
     let n = w.points.len();
     let cloud = PointCloud::new(w.points);
+    let header = layerguard_wire::msg::Header {
+        stamp_ns: newest,
+        seq: 0,
+    };
     let cleaned = match Profiles::new(starts, n) {
         Ok(profiles) => cleaner.clean_profiles(&cloud, &profiles),
         Err(_) => cleaner.clean(&cloud),
-    }
-    .map_err(|e| anyhow::anyhow!("Window {} ({n} points) could not be cleaned: {e}.", w.id))?;
+    };
+    let cleaned = match cleaned {
+        Ok(c) => c,
+        // No part top in view (the line past the part, out of range, the bare substrate):
+        // published empty, so that the inspector says so and nobody takes the silence for
+        // a dead pipeline.
+        Err(e) if e.nothing_in_view() => {
+            tracing::debug!("Window {} ({n} points): nothing in view: {e}.", w.id);
+            let msg = SegmentedWindow {
+                header,
+                window: w.id,
+                oldest_stamp_ns: oldest,
+                odometer_mm: odometer,
+                leading_edge: edge,
+                plane: [0.0; 4],
+                substrate: None,
+                counts: StageCounts {
+                    input: n as u64,
+                    ..StageCounts::default()
+                },
+                clean_ms: 0.0,
+                archive: None,
+                points: Vec::new(),
+            };
+            return Ok((msg, None));
+        }
+        Err(e) => anyhow::bail!("Window {} ({n} points) could not be cleaned: {e}.", w.id),
+    };
     let (archived, archive_error) =
         match archive.map(|a| a.write(cell, w.id, newest, &cleaned.cloud)) {
             None => (None, None),
@@ -316,10 +353,7 @@ fn clean_window(
         };
     let c = cleaned.counts;
     let msg = SegmentedWindow {
-        header: layerguard_wire::msg::Header {
-            stamp_ns: newest,
-            seq: 0,
-        },
+        header,
         window: w.id,
         oldest_stamp_ns: oldest,
         odometer_mm: odometer,

@@ -77,7 +77,8 @@ impl HasRuntime for Config {
 
 struct Judged {
     window: SegmentedWindow,
-    verdict: Result<Verdict, String>,
+    /// `Ok(None)`: the window held no part top, nothing to judge.
+    verdict: Result<Option<Verdict>, String>,
     elapsed_ms: f64,
 }
 
@@ -124,6 +125,10 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         &[],
     )?;
     let layer = m.gauge("layer", "Layer of the last window judged.")?;
+    let no_surface = m.counter(
+        "windows_without_surface_total",
+        "Windows with no part top in view, reported as such and not judged.",
+    )?;
     for class in ["none", "bulge", "dent", "wavy"] {
         reports.with_label_values(&[class]);
     }
@@ -174,7 +179,26 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
             Some(j) = done_rx.recv() => {
                 deadline.record(j.window.window, std::time::Duration::from_secs_f64(j.elapsed_ms * 1e-3));
                 let verdict = match j.verdict {
-                    Ok(v) => v,
+                    Ok(Some(v)) => v,
+                    Ok(None) => {
+                        // Nothing in view (the line past the part): said so, so that
+                        // alerting knows the pipeline is alive and what it saw.
+                        let report = DefectReport {
+                            header: out.header(j.window.header.stamp_ns),
+                            window: j.window.window,
+                            oldest_stamp_ns: j.window.oldest_stamp_ns,
+                            class: layerguard_wire::msg::DefectClass::None,
+                            regions: Vec::new(),
+                            plane: [0.0; 4],
+                            layer: 0,
+                            model_version: model_version.clone(),
+                            identify_ms: j.elapsed_ms as f32,
+                            surface_points: 0,
+                        };
+                        out.put(&report).await?;
+                        no_surface.inc();
+                        continue;
+                    }
                     Err(e) => {
                         dropped.with_label_values(&["failed"]).inc();
                         tracing::warn!("Window {} was not judged: {e}", j.window.window);
@@ -201,6 +225,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                     layer: layer_no,
                     model_version: verdict.model_version,
                     identify_ms: j.elapsed_ms as f32,
+                    surface_points: u32::try_from(j.window.counts.segmented).unwrap_or(u32::MAX),
                 };
                 out.put(&report).await?;
                 reports.with_label_values(&[report.class.name()]).inc();
@@ -247,11 +272,17 @@ fn spawn_worker(
                 // A panic in the analysis (a bug some window finds) loses that window,
                 // counted as failed, and not the worker.
                 let verdict = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    if window.points.is_empty() {
+                        return Ok(None);
+                    }
                     points::unpack_xyz(&window.points)
                         .map_err(|e| e.to_string())
                         .and_then(|pts| {
                             let plane = Plane::try_from(window.plane).ok();
-                            analyzer.analyze(&pts, plane).map_err(|e| e.to_string())
+                            analyzer
+                                .analyze(&pts, plane)
+                                .map(Some)
+                                .map_err(|e| e.to_string())
                         })
                 }))
                 .unwrap_or_else(|p| {

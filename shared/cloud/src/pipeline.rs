@@ -51,6 +51,21 @@ pub enum CleanError {
     Segment(#[from] SegmentError),
 }
 
+impl CleanError {
+    /// The window holds no part top to inspect: too few points to filter, no plane among
+    /// them, or nothing above the substrate. What a laser line over empty space (past the
+    /// substrate, out of the measuring range) or over the bare substrate gives: a fact
+    /// about the scene, not a failure of the cleaning.
+    pub fn nothing_in_view(&self) -> bool {
+        matches!(
+            self,
+            Self::Sor(SorError::TooFewPoints { .. })
+                | Self::Segment(SegmentError::NoTop(_))
+                | Self::Segment(SegmentError::Ransac(crate::ransac::RansacError::NoPlane(_)))
+        )
+    }
+}
+
 /// Parameters of the whole cleaning; `Default` gives the documented defaults. Embeddable
 /// in a service config: unknown keys are refused, missing keys take their default.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -369,6 +384,27 @@ mod tests {
             }
         }
         (pts, starts)
+    }
+
+    #[test]
+    fn a_window_with_no_part_top_is_nothing_in_view_and_bad_input_is_not() {
+        let params = CleanParams::default();
+        let few = PointCloud::new(vec![Point3::new(0.0, 0.0, 0.0); params.sor_k]);
+        let e = clean(&few, &params).err().expect("too few points");
+        assert!(e.nothing_in_view(), "{e}");
+        // A line (the laser's points along one edge): no plane among them.
+        let line: Vec<Point3<f32>> = (0..200)
+            .map(|i| Point3::new(i as f32 * 0.05, 0.0, 0.0))
+            .collect();
+        match clean(&PointCloud::new(line), &params) {
+            Err(e) => assert!(e.nothing_in_view(), "{e}"),
+            Ok(c) => panic!("a line cleaned into {} points", c.cloud.points.len()),
+        }
+        // A non-finite point is bad input, not an empty scene.
+        let mut bad = vec![Point3::new(0.0, 0.0, 0.0); 50];
+        bad[7].z = f32::NAN;
+        let e = clean(&PointCloud::new(bad), &params).err().expect("NaN");
+        assert!(!e.nothing_in_view(), "{e}");
     }
 
     #[test]

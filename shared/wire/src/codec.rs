@@ -10,7 +10,7 @@ use serde::de::DeserializeOwned;
 use crate::msg;
 
 /// Protocol version of this crate's messages. Bump on any change of a message's layout.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 
 const ENVELOPE: usize = 3;
 
@@ -248,6 +248,13 @@ mod tests {
             layer: 20,
             model_version: "knn-1".into(),
             identify_ms: 3.0,
+            surface_points: 1200,
+        });
+        round_trip(Alert {
+            header: h(6),
+            severity: Severity::Warning,
+            kind: AlertKind::NoSurface { seconds: 12.5 },
+            message: "nothing in view".into(),
         });
         round_trip(Alert {
             header: h(6),

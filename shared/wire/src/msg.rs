@@ -260,6 +260,11 @@ pub struct DefectReport {
     pub model_version: String,
     /// Time spent identifying, ms.
     pub identify_ms: f32,
+    /// Top-surface points judged. 0: the window held no part top (the laser line over empty
+    /// space or the bare substrate, cleaning's `counts.segmented` = 0); its class is then
+    /// `None` because nothing was there to judge, and the report only says that the
+    /// pipeline is alive.
+    pub surface_points: u32,
 }
 
 /// How bad an alert is.
@@ -304,6 +309,13 @@ pub enum AlertKind {
     },
     /// Every pipeline service is back.
     PipelineUp,
+    /// The pipeline runs but has seen no part top for a while with the laser on: what is
+    /// deposited there goes uninspected (the line past the part or out of range, a
+    /// misaligned or fouled sensor).
+    NoSurface {
+        /// How long nothing was in view, s.
+        seconds: f64,
+    },
 }
 
 /// `alerts`: something an operator must know.

@@ -70,6 +70,36 @@ groups:
           description: "robot-io did not acknowledge a pause before its deadline: stop the cell by hand."
           __dashboardUid__: layerguard-cell
           __panelId__: "4"
+      - uid: layerguard-no-surface
+        title: No part top in view
+        condition: C
+        data:
+          - refId: A
+            relativeTimeRange: {from: 300, to: 0}
+            datasourceUid: layerguard-prometheus
+            model:
+              refId: A
+              instant: true
+              range: false
+              expr: 'sum by (cell) (increase(layerguard_alerting_alerts_total{kind="no_surface"}[5m])) or sum by (cell) (layerguard_alerting_alerts_total{kind="no_surface"} unless layerguard_alerting_alerts_total{kind="no_surface"} offset 5m)'
+          - refId: C
+            datasourceUid: __expr__
+            model:
+              refId: C
+              type: threshold
+              expression: A
+              conditions:
+                - evaluator: {type: gt, params: [0]}
+        noDataState: OK
+        execErrState: Error
+        for: 0s
+        labels:
+          severity: warning
+        annotations:
+          summary: "Cell {{ $labels.cell }} printed with no part top in view"
+          description: "The laser was on with no part top in view for longer than alerting's max_blind_s: what was deposited then went uninspected."
+          __dashboardUid__: layerguard-cell
+          __panelId__: "21"
       - uid: layerguard-pipeline-down
         title: Pipeline down
         condition: C
