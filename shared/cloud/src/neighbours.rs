@@ -376,30 +376,84 @@ pub fn mean_distances_threads(
     k: usize,
     threads: NonZeroUsize,
 ) -> Vec<f32> {
+    engine(points, profiles, k, threads, u64::MAX).unwrap_or_else(|_| vec![f32::NAN; points.len()])
+}
+
+/// Distances the search of a scan may compute per point and per neighbour asked for
+/// (`k + 1`), on average, before the outlier filter gives up ([`mean_distances_bounded`]).
+/// On the benchmark scans (a 2.56 M-point block with spatter, a thin wall, two bead tracks
+/// with the robot standing still; profile order and shuffled) at k = 10, 30 and 50, every
+/// search finished within 5 per neighbour: 48 leaves them about ten times as much, and
+/// gives up on 50 MB of random floats (1.3 M points within reach) in seconds.
+pub const WORK_PER_NEIGHBOUR: u64 = 48;
+
+/// Distances computed before a budget is judged at all, so that no small cloud is refused.
+const WORK_FLOOR: u64 = 1 << 24;
+
+/// The neighbour search gave up: its points would cost far more than any surface scan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the neighbour search gave up after {work} distance computations over {points} points (a \
+     scan needs a few hundred per point): these points are no surface scan (random data, or \
+     coordinates spread over far more orders of magnitude than a sensor measures)"
+)]
+pub struct Overrun {
+    /// Distances computed when it gave up.
+    pub work: u64,
+    /// Points searched.
+    pub points: usize,
+}
+
+/// [`mean_distances_threads`] that gives up ([`Overrun`]) once its search has computed
+/// more than `per_point` distances per point on average (plus a floor): the same values
+/// when it finishes, and an error in bounded time on a cloud no exact search can do
+/// quickly. Such a cloud puts most of its points where, in `f32`, they are all equally far
+/// from a query (random bytes read as floats: magnitudes from 1e-23 to 1e15 mm), so that
+/// every search, a k-d tree's as well, scans them all.
+pub fn mean_distances_bounded(
+    points: &[Point3<f32>],
+    profiles: Option<&Profiles>,
+    k: usize,
+    threads: NonZeroUsize,
+    per_point: u64,
+) -> Result<Vec<f32>, Overrun> {
+    engine(points, profiles, k, threads, per_point)
+}
+
+fn engine(
+    points: &[Point3<f32>],
+    profiles: Option<&Profiles>,
+    k: usize,
+    threads: NonZeroUsize,
+    per_point: u64,
+) -> Result<Vec<f32>, Overrun> {
     let n = points.len();
     let kk = k + 1;
     if k >= n || n > MAX_POINTS {
-        return vec![0.0; n];
+        return Ok(vec![0.0; n]);
     }
     if points
         .iter()
         .any(|p| !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()))
     {
-        return vec![f32::NAN; n];
+        return Ok(vec![f32::NAN; n]);
     }
     if points.iter().any(|p| !within_reach(p)) {
         // Points beyond REACH_MM: +inf, and no neighbour of anything; the rest searched
         // among themselves.
-        let near: Vec<usize> = (0..n).filter(|&i| within_reach(&points[i])).collect();
+        // u32 indices (MAX_POINTS fits): half the memory of usize ones.
+        let near: Vec<u32> = (0..n as u32)
+            .filter(|&i| within_reach(&points[i as usize]))
+            .collect();
         let mut mean = vec![f32::INFINITY; n];
         if near.len() > k {
-            let kept: Vec<Point3<f32>> = near.iter().map(|&i| points[i]).collect();
-            let inner = mean_distances_threads(&kept, None, k, threads);
+            let kept: Vec<Point3<f32>> = near.iter().map(|&i| points[i as usize]).collect();
+            let inner = engine(&kept, None, k, threads, per_point)?;
             for (&i, m) in near.iter().zip(inner) {
-                mean[i] = m;
+                mean[i as usize] = m;
             }
         }
-        return mean;
+        return Ok(mean);
     }
     if points
         .iter()
@@ -411,7 +465,7 @@ pub fn mean_distances_threads(
             .iter()
             .map(|p| Point3::new(snap(p.x), snap(p.y), snap(p.z)))
             .collect();
-        return mean_distances_threads(&snapped, profiles, k, threads);
+        return engine(&snapped, profiles, k, threads, per_point);
     }
     let profiles = profiles.filter(|p| p.points() == n);
     let (roles, density) = choose_roles(points, kk);
@@ -428,22 +482,31 @@ pub fn mean_distances_threads(
             .then(|| Duplicates::beyond(points, kk))
             .flatten()
             .map(|d| {
-                let inner = mean_distances_threads(&d.kept, None, k, threads);
-                d.of.iter()
+                let inner = engine(&d.kept, None, k, threads, per_point)?;
+                Ok(d.of
+                    .iter()
                     .map(|&j| inner[j as usize])
-                    .collect::<Vec<f32>>()
+                    .collect::<Vec<f32>>())
             })
     };
     let Some(index) = Index::build(points, typical, roles, stray) else {
-        return cut(None).unwrap_or_else(|| kdtree_threads(points, k, threads));
+        return cut(None).unwrap_or_else(|| Ok(kdtree_threads(points, k, threads)));
     };
     if let Some(mean) = cut(Some(index.heaviest)) {
         return mean;
     }
+    let overrun = |work| Overrun { work, points: n };
+    let budget = |points: usize| {
+        per_point
+            .saturating_mul(points as u64)
+            .saturating_add(WORK_FLOOR)
+    };
     let mut sorted = vec![0.0f32; index.cols.pts.len()];
     let bands = index.cols.bands(threads.get());
     if bands.len() == 1 {
-        index.query(bands[0].clone(), k, typical, &mut sorted);
+        index
+            .query(bands[0].clone(), k, typical, &mut sorted, budget(n))
+            .map_err(overrun)?;
     } else {
         // Each band of rows is one contiguous range of the sorted points.
         std::thread::scope(|s| {
@@ -455,15 +518,20 @@ pub fn mean_distances_threads(
                 let (mine, tail) = rest.split_at_mut(end - offset);
                 (rest, offset) = (tail, end);
                 let (index, rows) = (&index, rows.clone());
-                handles.push(s.spawn(move || index.query(rows, k, typical, mine)));
+                let allowed = budget(mine.len());
+                handles.push(s.spawn(move || index.query(rows, k, typical, mine, allowed)));
             }
+            let mut work = Ok(());
             for h in handles {
                 // A panic in a band is a bug; carry it on rather than return garbage.
-                if let Err(e) = h.join() {
-                    std::panic::resume_unwind(e);
+                match h.join() {
+                    Ok(done) => work = work.and(done),
+                    Err(e) => std::panic::resume_unwind(e),
                 }
             }
-        });
+            work
+        })
+        .map_err(overrun)?;
     }
     let mut mean = vec![0.0f32; n];
     let pts = &index.cols.pts;
@@ -472,7 +540,7 @@ pub fn mean_distances_threads(
             mean[pts.orig[j] as usize] = sorted[j];
         }
     }
-    mean
+    Ok(mean)
 }
 
 /// Coordinates beyond this (mm: a million km) are no measurement: such a point's mean
@@ -529,6 +597,9 @@ impl Duplicates {
         if !over {
             return None;
         }
+        // Freed before the second map is built: the two at once doubled the peak memory
+        // of a hostile cloud's search.
+        drop(piles);
         // Pile -> (copies kept so far, the first copy's index in `kept`).
         let mut seen: rustc_hash::FxHashMap<[u32; 3], (u32, u32)> =
             rustc_hash::FxHashMap::default();
@@ -791,6 +862,9 @@ struct Best {
     kk: usize,
     /// The answer of the last search, ascending.
     d: Vec<f32>,
+    /// Distances computed so far by this thread (exact search and scans): the measure of
+    /// the work budget.
+    work: u64,
 }
 
 impl Best {
@@ -799,6 +873,7 @@ impl Best {
             heap: BinaryHeap::with_capacity(kk + 1),
             kk,
             d: Vec::with_capacity(kk),
+            work: 0,
         }
     }
 
@@ -842,6 +917,7 @@ impl Best {
     }
 
     fn offer_all(&mut self, q: &[f32; 3], (xs, ys, zs): (&[f32], &[f32], &[f32])) {
+        self.work += xs.len() as u64;
         // Four at a time, lane by lane the operations of [`d2`]; a block none of whose
         // distances can enter is passed over whole.
         let (vx, vy, vz) = (f32x4::splat(q[0]), f32x4::splat(q[1]), f32x4::splat(q[2]));
@@ -1023,6 +1099,7 @@ impl Columns {
                 lanes += n.div_ceil(LANES) * LANES;
             }
             if light && lanes <= FAST {
+                s.best.work += lanes as u64;
                 return (true, self.scan_rows(q, t, &runs[..=v1 - v0], &mut s.fast));
             }
         }
@@ -1032,6 +1109,7 @@ impl Columns {
             if to - from <= RUN {
                 // Blocks may read past the run into the row's next columns, which lie
                 // outside the box, or into its padding (at +inf).
+                s.best.work += (to - from) as u64;
                 c = self.scan::<false>(q, t, (from, to), &mut s.buf, c);
                 continue;
             }
@@ -1049,6 +1127,8 @@ impl Columns {
                     (from, to)
                 };
                 // Past these runs lie points of the same column that may be within t.
+                let strays = self.strays(key);
+                s.best.work += (core.1 - core.0 + strays.1 - strays.0) as u64;
                 c = self.scan::<true>(q, t, core, &mut s.buf, c);
                 c = self.scan::<true>(q, t, self.strays(key), &mut s.buf, c);
             }
@@ -1421,8 +1501,16 @@ impl Index {
     }
 
     /// The mean distances of every point of rows `rows` into `out`, the sorted points of
-    /// those rows from the first on.
-    fn query(&self, rows: std::ops::Range<usize>, k: usize, typical: f32, out: &mut [f32]) {
+    /// those rows from the first on; `Err(work)` once more than `budget` distances were
+    /// computed.
+    fn query(
+        &self,
+        rows: std::ops::Range<usize>,
+        k: usize,
+        typical: f32,
+        out: &mut [f32],
+        budget: u64,
+    ) -> Result<(), u64> {
         let kk = k + 1;
         let base = self.cols.row_start(rows.start);
         let cols = &self.cols;
@@ -1466,14 +1554,21 @@ impl Index {
                 };
                 last = kth;
                 out[j - base] = m;
+                if s.best.work > budget {
+                    return Err(s.best.work);
+                }
             }
             // Strays: alone by definition, so straight to the exact search; their k-th
             // distance says nothing about the next column's points.
             for j in strays.0..strays.1 {
                 self.search(&cols.pts.at(j), &mut s.best, &mut s.stack);
                 out[j - base] = mean_of_others(&s.best.d, k);
+                if s.best.work > budget {
+                    return Err(s.best.work);
+                }
             }
         }
+        Ok(())
     }
 
     /// The exact search, for the points the fast path leaves: `best.d` ends with the `kk`

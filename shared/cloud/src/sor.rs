@@ -24,7 +24,7 @@
 
 use std::num::NonZeroUsize;
 
-use crate::neighbours::{MAX_POINTS, mean_distances_threads};
+use crate::neighbours::{MAX_POINTS, Overrun, WORK_PER_NEIGHBOUR, mean_distances_bounded};
 use crate::{PointCloud, Profiles};
 
 /// Why a statistical outlier filter could not be made or run.
@@ -55,6 +55,9 @@ pub enum SorError {
     /// A point has a non-finite coordinate.
     #[error("point {0} has a non-finite coordinate")]
     NonFinite(usize),
+    /// The neighbour search gave up: no surface scan costs this much.
+    #[error(transparent)]
+    NotAScan(#[from] Overrun),
     /// The profile layout does not cover the cloud.
     #[error("the profile layout covers {layout} points, the cloud has {cloud}")]
     LayoutMismatch {
@@ -175,7 +178,8 @@ impl Sor {
     pub fn filter(&self, cloud: &PointCloud) -> Result<SorOutcome, SorError> {
         self.precheck(cloud)?;
         let p = self.params;
-        let mean = mean_distances_threads(&cloud.points, None, p.k, p.threads);
+        let budget = WORK_PER_NEIGHBOUR * (p.k as u64 + 1);
+        let mean = mean_distances_bounded(&cloud.points, None, p.k, p.threads, budget)?;
         Ok(self.decide(cloud, mean))
     }
 
@@ -193,7 +197,8 @@ impl Sor {
             });
         }
         let p = self.params;
-        let mean = mean_distances_threads(&cloud.points, Some(profiles), p.k, p.threads);
+        let budget = WORK_PER_NEIGHBOUR * (p.k as u64 + 1);
+        let mean = mean_distances_bounded(&cloud.points, Some(profiles), p.k, p.threads, budget)?;
         Ok(self.decide(cloud, mean))
     }
 
@@ -258,6 +263,36 @@ mod tests {
             }
         }
         (PointCloud::new(pts), Profiles::uniform(25, 30))
+    }
+
+    #[test]
+    fn random_floats_are_refused_as_no_scan_in_bounded_work() {
+        // Random bit patterns read as floats, as a file of random bytes under a valid
+        // header gives: magnitudes from 1e-38 to 1e38, most of the points where in f32
+        // they are all equally far from a query. Unbounded, 200 k of them took minutes.
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let pts: Vec<Point3<f32>> = std::iter::repeat_with(|| {
+            Point3::new(
+                f32::from_bits(rng.r#gen()),
+                f32::from_bits(rng.r#gen()),
+                f32::from_bits(rng.r#gen()),
+            )
+        })
+        .filter(|p| p.x.is_finite() && p.y.is_finite() && p.z.is_finite())
+        .take(1_200_000)
+        .collect();
+        let sor = SorParams::default().check().expect("defaults");
+        match sor.filter(&PointCloud::new(pts)) {
+            Err(SorError::NotAScan(o)) => {
+                let budget = crate::neighbours::WORK_PER_NEIGHBOUR * 11 * o.points as u64;
+                assert!(o.work < 2 * budget + (1 << 25), "{o}");
+            }
+            other => panic!("random floats: {:?}", other.map(|o| o.cloud.len())),
+        }
+        // A scan is not refused (the oracle tests check its values).
+        let (plane, profiles) = noisy_plane(3);
+        assert!(sor.filter(&plane).is_ok());
+        assert!(sor.filter_profiles(&plane, &profiles).is_ok());
     }
 
     /// PCL's definition, written out with a brute-force neighbour search.
