@@ -390,21 +390,87 @@ pub const WORK_PER_NEIGHBOUR: u64 = 48;
 /// Distances computed before a budget is judged at all, so that no small cloud is refused.
 const WORK_FLOOR: u64 = 1 << 24;
 
-/// The neighbour search gave up: its points would cost far more than any surface scan.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error(
-    "the neighbour search gave up after {work} distance computations over {points} points (a \
-     scan needs a few hundred per point): these points are no surface scan (random data, or \
-     coordinates spread over far more orders of magnitude than a sensor measures)"
-)]
-pub struct Overrun {
-    /// Distances computed when it gave up.
-    pub work: u64,
-    /// Points searched.
-    pub points: usize,
+/// Why the bounded search refused a cloud: no surface scan costs this much.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum NotAScan {
+    /// The search computed more distances than its budget.
+    #[error(
+        "the neighbour search gave up after {work} distance computations over {points} \
+         points (a scan needs a few hundred per point): these points are no surface scan \
+         (random data, or coordinates spread over far more orders of magnitude than a sensor \
+         measures)"
+    )]
+    Work {
+        /// Distances computed when it gave up.
+        work: u64,
+        /// Points searched.
+        points: usize,
+    },
+    /// Many points lie, apart from one another, within `2^-24` of the cloud's extent of
+    /// its median point.
+    #[error(
+        "{share:.1} % of the points lie within {radius:.1e} mm of its median point, 2^-24 of the \
+         cloud's extent of {extent:.1e} mm, and not on it: in f32 every farther point is \
+         equally far from all of them, so no search can rank their neighbours (random bytes \
+         read as floats do this; no sensor measures like that)"
+    )]
+    BelowResolution {
+        /// Share of the points so close, %.
+        share: f64,
+        /// The radius, mm.
+        radius: f64,
+        /// The bulk's extent, mm.
+        extent: f64,
+    },
 }
 
-/// [`mean_distances_threads`] that gives up ([`Overrun`]) once its search has computed
+/// Share of the points that may lie near the origin below the cloud's resolution before
+/// [`mean_distances_bounded`] refuses it.
+const MAX_BELOW_RESOLUTION: f64 = 0.01;
+
+/// Refuses a cloud whose points crowd one place (its median point) below the resolution of `f32` at the
+/// cloud's extent (see [`NotAScan::BelowResolution`]): every query from farther out sees
+/// them all at one distance and scans them all, a k-d tree's as much as the grid's.
+/// Points exactly at the median are left alone (duplicates: the duplicate cut's work).
+fn check_resolution(points: &[Point3<f32>]) -> Result<(), NotAScan> {
+    let n = points.len();
+    if n < MIN_FALLBACK {
+        return Ok(());
+    }
+    let extent = (0..3)
+        .map(|a| {
+            let (lo, hi) = axis_range(n, TAILS[0], |i| f64::from(points[i][a]));
+            hi - lo
+        })
+        .fold(0.0f64, f64::max);
+    let radius = extent * f64::from(f32::EPSILON) * 0.5;
+    let r2 = radius * radius;
+    // The crowd gathers where floats are dense, about 0 on each axis; the median of each
+    // axis finds it wherever the cloud was moved.
+    let centre: [f64; 3] = std::array::from_fn(|a| {
+        let mut s: Vec<f64> = sample(n, 4096).map(|i| f64::from(points[i][a])).collect();
+        s.sort_unstable_by(f64::total_cmp);
+        s[s.len() / 2]
+    });
+    let close = points
+        .iter()
+        .filter(|p| {
+            let d2: f64 = (0..3).map(|a| (f64::from(p[a]) - centre[a]).powi(2)).sum();
+            d2 > 0.0 && d2 < r2
+        })
+        .count();
+    let share = close as f64 / n as f64;
+    if share > MAX_BELOW_RESOLUTION {
+        return Err(NotAScan::BelowResolution {
+            share: 100.0 * share,
+            radius,
+            extent,
+        });
+    }
+    Ok(())
+}
+
+/// [`mean_distances_threads`] that gives up ([`NotAScan`]) once its search has computed
 /// more than `per_point` distances per point on average (plus a floor): the same values
 /// when it finishes, and an error in bounded time on a cloud no exact search can do
 /// quickly. Such a cloud puts most of its points where, in `f32`, they are all equally far
@@ -416,7 +482,7 @@ pub fn mean_distances_bounded(
     k: usize,
     threads: NonZeroUsize,
     per_point: u64,
-) -> Result<Vec<f32>, Overrun> {
+) -> Result<Vec<f32>, NotAScan> {
     engine(points, profiles, k, threads, per_point)
 }
 
@@ -426,7 +492,7 @@ fn engine(
     k: usize,
     threads: NonZeroUsize,
     per_point: u64,
-) -> Result<Vec<f32>, Overrun> {
+) -> Result<Vec<f32>, NotAScan> {
     let n = points.len();
     let kk = k + 1;
     if k >= n || n > MAX_POINTS {
@@ -467,6 +533,9 @@ fn engine(
             .collect();
         return engine(&snapped, profiles, k, threads, per_point);
     }
+    if per_point < u64::MAX {
+        check_resolution(points)?;
+    }
     let profiles = profiles.filter(|p| p.points() == n);
     let (roles, density) = choose_roles(points, kk);
     let (typical, stray) = match profiles.and_then(|p| typical_kth(points, p, kk).map(|t| (p, t))) {
@@ -495,7 +564,7 @@ fn engine(
     if let Some(mean) = cut(Some(index.heaviest)) {
         return mean;
     }
-    let overrun = |work| Overrun { work, points: n };
+    let overrun = |work| NotAScan::Work { work, points: n };
     let budget = |points: usize| {
         per_point
             .saturating_mul(points as u64)

@@ -24,7 +24,7 @@
 
 use std::num::NonZeroUsize;
 
-use crate::neighbours::{MAX_POINTS, Overrun, WORK_PER_NEIGHBOUR, mean_distances_bounded};
+use crate::neighbours::{MAX_POINTS, NotAScan, WORK_PER_NEIGHBOUR, mean_distances_bounded};
 use crate::{PointCloud, Profiles};
 
 /// Why a statistical outlier filter could not be made or run.
@@ -57,7 +57,7 @@ pub enum SorError {
     NonFinite(usize),
     /// The neighbour search gave up: no surface scan costs this much.
     #[error(transparent)]
-    NotAScan(#[from] Overrun),
+    NotAScan(#[from] NotAScan),
     /// The profile layout does not cover the cloud.
     #[error("the profile layout covers {layout} points, the cloud has {cloud}")]
     LayoutMismatch {
@@ -282,13 +282,25 @@ mod tests {
         .take(1_200_000)
         .collect();
         let sor = SorParams::default().check().expect("defaults");
-        match sor.filter(&PointCloud::new(pts)) {
-            Err(SorError::NotAScan(o)) => {
-                let budget = crate::neighbours::WORK_PER_NEIGHBOUR * 11 * o.points as u64;
-                assert!(o.work < 2 * budget + (1 << 25), "{o}");
+        let cloud = PointCloud::new(pts);
+        match sor.filter(&cloud) {
+            Err(SorError::NotAScan(NotAScan::BelowResolution { share, .. })) => {
+                assert!(share > 50.0, "{share}")
             }
             other => panic!("random floats: {:?}", other.map(|o| o.cloud.len())),
         }
+        // The same crowd moved off the origin along x: found about its median.
+        let moved = PointCloud::new(
+            cloud
+                .points
+                .iter()
+                .map(|p| Point3::new(p.x + 1.0e9, p.y, p.z))
+                .collect(),
+        );
+        assert!(matches!(
+            sor.filter(&moved),
+            Err(SorError::NotAScan(NotAScan::BelowResolution { .. }))
+        ));
         // A scan is not refused (the oracle tests check its values).
         let (plane, profiles) = noisy_plane(3);
         assert!(sor.filter(&plane).is_ok());
