@@ -315,6 +315,23 @@ fn clean_window(
         Ok(profiles) => cleaner.clean_profiles(&cloud, &profiles),
         Err(_) => cleaner.clean(&cloud),
     };
+    // What a window says before its cleaning: all of it when no part top is in view.
+    let empty = SegmentedWindow {
+        header,
+        window: w.id,
+        oldest_stamp_ns: oldest,
+        odometer_mm: odometer,
+        leading_edge: edge,
+        plane: [0.0; 4],
+        substrate: None,
+        counts: StageCounts {
+            input: n as u64,
+            ..StageCounts::default()
+        },
+        clean_ms: 0.0,
+        archive: None,
+        points: Vec::new(),
+    };
     let cleaned = match cleaned {
         Ok(c) => c,
         // No part top in view (the line past the part, out of range, the bare substrate):
@@ -322,23 +339,7 @@ fn clean_window(
         // a dead pipeline.
         Err(e) if e.nothing_in_view() => {
             tracing::debug!("Window {} ({n} points): nothing in view: {e}.", w.id);
-            let msg = SegmentedWindow {
-                header,
-                window: w.id,
-                oldest_stamp_ns: oldest,
-                odometer_mm: odometer,
-                leading_edge: edge,
-                plane: [0.0; 4],
-                substrate: None,
-                counts: StageCounts {
-                    input: n as u64,
-                    ..StageCounts::default()
-                },
-                clean_ms: 0.0,
-                archive: None,
-                points: Vec::new(),
-            };
-            return Ok((msg, None));
+            return Ok((empty, None));
         }
         Err(e) => anyhow::bail!("Window {} ({n} points) could not be cleaned: {e}.", w.id),
     };
@@ -353,11 +354,6 @@ fn clean_window(
         };
     let c = cleaned.counts;
     let msg = SegmentedWindow {
-        header,
-        window: w.id,
-        oldest_stamp_ns: oldest,
-        odometer_mm: odometer,
-        leading_edge: edge,
         plane: cleaned.plane.coefficients(),
         substrate: cleaned.substrate.map(|p| p.coefficients()),
         counts: StageCounts {
@@ -369,6 +365,7 @@ fn clean_window(
         clean_ms: cleaned.timings.total().as_secs_f32() * 1e3,
         archive: archived,
         points: points::pack_xyz(&cleaned.cloud.points),
+        ..empty
     };
     Ok((msg, archive_error))
 }

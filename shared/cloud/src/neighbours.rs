@@ -376,7 +376,8 @@ pub fn mean_distances_threads(
     k: usize,
     threads: NonZeroUsize,
 ) -> Vec<f32> {
-    engine(points, profiles, k, threads, u64::MAX).unwrap_or_else(|_| vec![f32::NAN; points.len()])
+    mean_distances_bounded(points, profiles, k, threads, u64::MAX)
+        .unwrap_or_else(|_| vec![f32::NAN; points.len()])
 }
 
 /// Distances the search of a scan may compute per point and per neighbour asked for
@@ -483,16 +484,6 @@ pub fn mean_distances_bounded(
     threads: NonZeroUsize,
     per_point: u64,
 ) -> Result<Vec<f32>, NotAScan> {
-    engine(points, profiles, k, threads, per_point)
-}
-
-fn engine(
-    points: &[Point3<f32>],
-    profiles: Option<&Profiles>,
-    k: usize,
-    threads: NonZeroUsize,
-    per_point: u64,
-) -> Result<Vec<f32>, NotAScan> {
     let n = points.len();
     let kk = k + 1;
     if k >= n || n > MAX_POINTS {
@@ -514,7 +505,7 @@ fn engine(
         let mut mean = vec![f32::INFINITY; n];
         if near.len() > k {
             let kept: Vec<Point3<f32>> = near.iter().map(|&i| points[i as usize]).collect();
-            let inner = engine(&kept, None, k, threads, per_point)?;
+            let inner = mean_distances_bounded(&kept, None, k, threads, per_point)?;
             for (&i, m) in near.iter().zip(inner) {
                 mean[i as usize] = m;
             }
@@ -531,7 +522,7 @@ fn engine(
             .iter()
             .map(|p| Point3::new(snap(p.x), snap(p.y), snap(p.z)))
             .collect();
-        return engine(&snapped, profiles, k, threads, per_point);
+        return mean_distances_bounded(&snapped, profiles, k, threads, per_point);
     }
     if per_point < u64::MAX {
         check_resolution(points)?;
@@ -551,7 +542,7 @@ fn engine(
             .then(|| Duplicates::beyond(points, kk))
             .flatten()
             .map(|d| {
-                let inner = engine(&d.kept, None, k, threads, per_point)?;
+                let inner = mean_distances_bounded(&d.kept, None, k, threads, per_point)?;
                 Ok(d.of
                     .iter()
                     .map(|&j| inner[j as usize])
