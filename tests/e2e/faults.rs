@@ -5,9 +5,13 @@
 //! - The router killed mid-print: robot-io sees the analysis side's tokens go and pauses the
 //!   robot itself within its `absent_s`; the router restarted on the same endpoint, robot-io
 //!   reconnects, its state flows and a pause from the bus is executed again.
-//! - A watched service (alerting) killed with SIGKILL mid-print: robot-io pauses the robot
-//!   within `absent_s`; the service started again (what systemd's `Restart=on-failure` and
-//!   compose's `restart: unless-stopped` do) holds its token again and robot-io stays healthy.
+//! - Each of the six services killed with SIGKILL mid-print, in turn, with a fresh print
+//!   each time: the robot is paused. cleaning, inspector or alerting gone, robot-io's own
+//!   fail-safe pauses within `absent_s`; the profiler or pose fusion gone, alerting's watch
+//!   pauses through robot-io; robot-io gone, nothing reaches the controller until its
+//!   supervisor starts it again, and the pause alerting keeps sending is executed then.
+//!   Each service started again (what systemd's `Restart=on-failure` and compose's
+//!   `restart: unless-stopped` do) holds its token again.
 //! - The logger link blackholed (a proxy that keeps the connection open and forwards
 //!   nothing, as a dead switch port does): robot-io turns unhealthy within
 //!   `stale_after_ms`, gives the half-open link up after `logger_silence_ms` and keeps
@@ -28,49 +32,59 @@ use layerguard_tests::robot::{
 };
 use layerguard_tests::{
     BlockChunks, Collected, Router, client_session, emulator_state, free_port, http_get, metric,
-    service, wait_until, workspace_root,
+    service, wait_until,
 };
 use layerguard_wire::encode;
 use layerguard_wire::msg::{CommandReply, RobotState, SegmentedWindow};
 
-/// robot-io for `cell` whose fail-safe watches `alerting`, with a grace and an absence of 1 s.
-fn robot_io_watching_alerting(
+/// robot-io for `cell` whose fail-safe watches `watch`, with a grace and an absence of 1 s.
+fn robot_io_watching(
     p: &RobotPorts,
     router: &Router,
     cell: &str,
     dir: &std::path::Path,
+    watch: &[&str],
 ) -> anyhow::Result<layerguard_tests::Proc> {
     let cfg = dir.join("robot-io.toml");
     std::fs::write(
         &cfg,
         format!(
             "[controller]\ncommand_port = {}\nlogger_port = {}\nbackoff_max_ms = 500\n\n\
-             [fail_safe]\nenabled = true\nwatch = [\"alerting\"]\ngrace_s = 1.0\nabsent_s = 1.0\n",
+             [fail_safe]\nenabled = true\nwatch = {watch:?}\ngrace_s = 1.0\nabsent_s = 1.0\n",
             p.command, p.logger
         ),
     )?;
     service("robot-io", router, cell, &cfg, p.metrics, dir)
 }
 
-/// Waits for robot-io's own pause to reach the emulator: stopped, laser off, at zero power,
-/// the laser outputs at 0. Returns how long it took.
-fn wait_for_the_fail_safe_pause(p: &RobotPorts, since: Instant) -> anyhow::Result<Duration> {
+/// Waits for a pause to reach the emulator: stopped, laser off, at zero power, the laser
+/// outputs at 0. Returns how long it took.
+fn wait_for_the_pause(p: &RobotPorts, since: Instant) -> anyhow::Result<Duration> {
     wait_until(
         Duration::from_secs(10),
-        "robot-io's own pause to reach the emulator",
+        "the pause to reach the emulator",
         || emulator_state(p.sim_link).is_ok_and(|e| !e.moving && !e.laser_on),
     )?;
     let took = since.elapsed();
     let e = emulator_state(p.sim_link)?;
     assert_eq!(e.laser_power, 0.0, "{e:?}");
     outputs_read_zero(p.sim_link, &LASER_OUTPUTS)?;
+    Ok(took)
+}
+
+/// robot-io's own fail-safe pauses so far.
+fn fail_safe_pauses(p: &RobotPorts) -> anyhow::Result<f64> {
+    let text = http_get(p.metrics, "/metrics")?;
+    Ok(metric(&text, "layerguard_robot_io_failsafe_pauses_total").unwrap_or(0.0))
+}
+
+/// Waits for robot-io's own pause to reach the emulator ([`wait_for_the_pause`]) and checks
+/// that robot-io counted it.
+fn wait_for_the_fail_safe_pause(p: &RobotPorts, since: Instant) -> anyhow::Result<Duration> {
+    let took = wait_for_the_pause(p, since)?;
     // absent_s 1 s, then the pause's four steps over loopback.
     assert!(took < Duration::from_secs(5), "paused after {took:?}");
-    let text = http_get(p.metrics, "/metrics")?;
-    assert!(
-        metric(&text, "layerguard_robot_io_failsafe_pauses_total").is_some_and(|n| n >= 1.0),
-        "{text}"
-    );
+    assert!(fail_safe_pauses(p)? >= 1.0);
     eprintln!(
         "fail-safe pause at the emulator {:.0} ms after the fault",
         took.as_secs_f64() * 1e3
@@ -79,7 +93,7 @@ fn wait_for_the_fail_safe_pause(p: &RobotPorts, since: Instant) -> anyhow::Resul
 }
 
 /// Waits for the robot to print, then 2.5 s more (past robot-io's 1 s grace): it must still
-/// print, the watched service being up.
+/// print, every watched service being up.
 fn printing_past_the_grace(p: &RobotPorts) -> anyhow::Result<()> {
     wait_until(Duration::from_secs(30), "the robot to print", || {
         emulator_state(p.sim_link).is_ok_and(|e| e.moving && e.laser_on)
@@ -88,13 +102,17 @@ fn printing_past_the_grace(p: &RobotPorts) -> anyhow::Result<()> {
     let e = emulator_state(p.sim_link)?;
     anyhow::ensure!(
         e.moving && e.laser_on,
-        "no pause while alerting is up: {e:?}"
+        "no pause while every service is up: {e:?}"
     );
     Ok(())
 }
 
+/// robot-io's fail-safe watches these (deploy/config/robot-io.toml); alerting watches the
+/// rest and robot-io.
+const ROBOT_IO_WATCHES: [&str; 3] = ["cleaning", "inspector", "alerting"];
+
 #[test]
-fn a_watched_service_killed_mid_print_pauses_the_robot_and_comes_back_on_its_restart()
+fn every_service_killed_mid_print_pauses_the_robot_and_comes_back_on_its_restart()
 -> anyhow::Result<()> {
     let Bus {
         dir,
@@ -104,41 +122,118 @@ fn a_watched_service_killed_mid_print_pauses_the_robot_and_comes_back_on_its_res
         session,
         cell,
     } = Bus::new("fault2")?;
-    let _emu = robot_emulator(&p, dir.path(), &[])?;
-    let config = workspace_root().join("deploy/config/alerting.toml");
-    let port = free_port();
-    let mut alerting = service("alerting", &router, "fault2", &config, port, dir.path())?;
-    let mut rio = robot_io_watching_alerting(&p, &router, "fault2", dir.path())?;
-    printing_past_the_grace(&p)?;
-
-    let killed = Instant::now();
-    alerting.kill()?;
-    wait_for_the_fail_safe_pause(&p, killed)?;
-
-    // The supervisor's restart: the token is back, robot-io healthy.
-    let _alerting = service(
-        "alerting",
-        &router,
-        "fault2",
-        &config,
-        free_port(),
-        dir.path(),
+    let d = dir.path();
+    // alerting watches the other five (its deploy config), from its start and on the
+    // tokens alone (this cell carries no scan: the report watch is off).
+    std::fs::write(
+        d.join("alerting.toml"),
+        "[rules.watch]\nservices = [\"robot-io\", \"profiler\", \"pose-fusion\", \"cleaning\", \"inspector\"]\n\
+         startup_grace_s = 0.0\nmax_report_silence_s = 0.0\nmax_blind_s = 0.0\n",
     )?;
-    wait_until(Duration::from_secs(20), "alerting's token again", || {
-        rt.block_on(async {
-            let replies = session
-                .liveliness()
-                .get(cell.health("alerting"))
-                .await
-                .ok()?;
-            replies.recv_async().await.ok()
-        })
-        .is_some()
-    })?;
-    http_get(p.metrics, "/health").map_err(|e| anyhow::anyhow!("robot-io unhealthy: {e}"))?;
+    // The profiler's sensor is away (it keeps reconnecting): its token is what is watched.
+    std::fs::write(
+        d.join("profiler.toml"),
+        format!("[sensor]\naddress = \"127.0.0.1:{}\"\n", free_port()),
+    )?;
+    for name in ["pose-fusion", "cleaning", "inspector"] {
+        std::fs::write(d.join(format!("{name}.toml")), "")?;
+    }
+    let start = |name: &'static str, port: u16| {
+        if name == "robot-io" {
+            robot_io_watching(&p, &router, "fault2", d, &ROBOT_IO_WATCHES)
+        } else {
+            service(
+                name,
+                &router,
+                "fault2",
+                &d.join(format!("{name}.toml")),
+                port,
+                d,
+            )
+        }
+    };
+    // Each service with its metrics port.
+    let mut running: Vec<(&str, layerguard_tests::Proc, u16)> = Vec::new();
+    for name in [
+        "profiler",
+        "pose-fusion",
+        "cleaning",
+        "inspector",
+        "alerting",
+    ] {
+        let port = free_port();
+        running.push((name, start(name, port)?, port));
+    }
+    running.push(("robot-io", start("robot-io", p.metrics)?, p.metrics));
+
+    for victim in [
+        "profiler",
+        "pose-fusion",
+        "cleaning",
+        "inspector",
+        "alerting",
+        "robot-io",
+    ] {
+        let mut emu = robot_emulator(&p, d, &[])?;
+        printing_past_the_grace(&p)?;
+        let before = fail_safe_pauses(&p)?;
+        let Some(slot) = running.iter_mut().find(|(n, ..)| *n == victim) else {
+            anyhow::bail!("{victim} is not running");
+        };
+        let killed = Instant::now();
+        slot.1.kill()?;
+        let took = if victim == "robot-io" {
+            // Nothing can reach the controller until robot-io is back, started again by its
+            // supervisor a second later (systemd's RestartSec is 2 s). alerting saw its
+            // token go (no pose, nothing fused: what is printed meanwhile goes uninspected)
+            // and keeps sending its pause, which the new robot-io executes.
+            std::thread::sleep(Duration::from_secs(1));
+            slot.1 = start(victim, slot.2)?;
+            wait_for_the_pause(&p, killed).inspect_err(|_| {
+                for (name, proc, _) in &running {
+                    eprintln!("--- {name}:\n{}", proc.log_text());
+                }
+            })?
+        } else {
+            let took = wait_for_the_pause(&p, killed)?;
+            // Who paused: alerting's watch (through robot-io) for all but itself, at once;
+            // robot-io's own fail-safe, after absent_s, for alerting (and it would for
+            // cleaning and inspector, but alerting's pause is there first).
+            let own = fail_safe_pauses(&p)? - before;
+            match victim {
+                "alerting" => assert_eq!(own, 1.0, "robot-io's own pause"),
+                "profiler" | "pose-fusion" => assert_eq!(own, 0.0, "alerting's pause"),
+                _ => {}
+            }
+            slot.1 = start(victim, slot.2)?;
+            took
+        };
+        assert!(
+            took < Duration::from_secs(8),
+            "{victim}: paused after {took:?}"
+        );
+        eprintln!(
+            "{victim} SIGKILLed: the pause at the emulator after {:.0} ms",
+            took.as_secs_f64() * 1e3
+        );
+        wait_until(Duration::from_secs(20), "the service's token again", || {
+            rt.block_on(async {
+                let replies = session.liveliness().get(cell.health(victim)).await.ok()?;
+                replies.recv_async().await.ok()
+            })
+            .is_some()
+        })?;
+        emu.kill()?;
+    }
     rt.block_on(async { session.close().await })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    assert!(rio.terminate(Duration::from_secs(20))?.success());
+    for (name, mut proc, _) in running {
+        assert!(
+            proc.terminate(Duration::from_secs(20))?.success(),
+            "{name} ends cleanly: {}",
+            proc.log_text()
+        );
+    }
     Ok(())
 }
 
@@ -163,7 +258,7 @@ fn the_router_killed_mid_print_pauses_the_robot_and_the_cell_recovers_when_it_re
                 .await
         })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut rio = robot_io_watching_alerting(&p, &router, "fault1", dir.path())?;
+    let mut rio = robot_io_watching(&p, &router, "fault1", dir.path(), &["alerting"])?;
     printing_past_the_grace(&p)?;
 
     let killed = Instant::now();

@@ -8,7 +8,9 @@
 //!   windows in a row (hysteresis); a new episode of the same class within `cooldown_s` of the
 //!   last alert raises no new alert (one defect, one alert).
 //! - **Pause.** `Pause` is sent, then re-sent every `retry_ms` with the same id until robot-io
-//!   replies OK; past `deadline_s` a `PauseNotAcknowledged` alert is raised and retrying stops.
+//!   replies OK; past `deadline_s` a `PauseNotAcknowledged` alert is raised, once, and the
+//!   re-sending goes on: a robot-io that died and is started again by its supervisor
+//!   executes the pause then.
 //! - **Pipeline.** Every watched service must hold its liveliness token and the inspector must
 //!   report at least every `max_report_silence_s` while the laser is on. A missing one raises
 //!   `PipelineDown` (critical while the laser is on) and, with `fail_safe_pause`, pauses;
@@ -231,6 +233,8 @@ struct PendingPause {
     first_sent: u64,
     last_sent: u64,
     reason: String,
+    /// `PauseNotAcknowledged` was raised.
+    overdue: bool,
 }
 
 /// The alerting state machine.
@@ -442,19 +446,20 @@ impl Alerter {
     pub fn tick(&mut self, now: u64) -> Vec<Action> {
         let mut actions = Vec::new();
         if let Some(p) = &mut self.pending {
-            if (now.saturating_sub(p.first_sent) as f64) > self.rules.pause.deadline_s * S {
-                let id = p.id;
-                let reason = p.reason.clone();
-                self.pending = None;
+            if !p.overdue
+                && (now.saturating_sub(p.first_sent) as f64) > self.rules.pause.deadline_s * S
+            {
+                p.overdue = true;
                 actions.push(Action::Alert {
                     severity: Severity::Critical,
-                    kind: AlertKind::PauseNotAcknowledged { command_id: id },
+                    kind: AlertKind::PauseNotAcknowledged { command_id: p.id },
                     message: format!(
-                        "The pause for {reason} was not acknowledged within {} s: stop the cell by hand.",
-                        self.rules.pause.deadline_s
+                        "The pause for {} was not acknowledged within {} s: stop the cell by hand (it is still being sent).",
+                        p.reason, self.rules.pause.deadline_s
                     ),
                 });
-            } else if (now.saturating_sub(p.last_sent) as f64) >= self.rules.pause.retry_ms * 1e6 {
+            }
+            if (now.saturating_sub(p.last_sent) as f64) >= self.rules.pause.retry_ms * 1e6 {
                 p.last_sent = now;
                 actions.push(Action::Command {
                     id: p.id,
@@ -543,6 +548,7 @@ impl Alerter {
             first_sent: now,
             last_sent: now,
             reason: reason.clone(),
+            overdue: false,
         });
         vec![Action::Command {
             id,
@@ -723,8 +729,17 @@ mod tests {
         for k in 1..=12 {
             late.extend(a.tick(T0 + k * 200 * MS));
         }
-        assert!(late.iter().any(|x| matches!(x, Action::Alert { kind: AlertKind::PauseNotAcknowledged { command_id }, severity: Severity::Critical, .. } if *command_id == id)));
+        let overdue = |x: &Action| matches!(x, Action::Alert { kind: AlertKind::PauseNotAcknowledged { command_id }, severity: Severity::Critical, .. } if *command_id == id);
+        assert_eq!(late.iter().filter(|x| overdue(x)).count(), 1, "raised once");
         assert!(!a.paused());
+        // Still sent past the deadline, with the same id: a robot-io started again by its
+        // supervisor executes it, and its OK is the pause.
+        let resent = a.tick(T0 + 30 * 200 * MS);
+        assert_eq!(command_id(&resent), Some(id));
+        assert!(!resent.iter().any(overdue));
+        a.on_reply(&reply(id, true));
+        assert!(a.paused());
+        assert!(a.tick(T0 + 31 * 200 * MS).is_empty());
     }
 
     #[test]

@@ -423,6 +423,19 @@ pub enum NotAScan {
         /// The bulk's extent, mm.
         extent: f64,
     },
+    /// A cloud no grid suits (clusters far apart) holds a crowd: more points than a query
+    /// may scan in one cube of side `2^-23` of its extent, wherever that cube is.
+    #[error(
+        "{points} points lie in one cube of side {side:.1e} mm, 2^-23 of the cloud's extent: \
+         in f32 every farther point is equally far from all of them, so no search can rank \
+         their neighbours (no sensor measures like that)"
+    )]
+    Crowd {
+        /// Points in the fullest cube.
+        points: usize,
+        /// The cube's side, mm.
+        side: f64,
+    },
 }
 
 /// Share of the points that may lie near the origin below the cloud's resolution before
@@ -466,6 +479,50 @@ fn check_resolution(points: &[Point3<f32>]) -> Result<(), NotAScan> {
             share: 100.0 * share,
             radius,
             extent,
+        });
+    }
+    Ok(())
+}
+
+/// Refuses, before the k-d tree takes a cloud no grid suits, one with a crowd anywhere
+/// ([`NotAScan::Crowd`]): over `max(MIN_FALLBACK, 64 kk)` points in one cube of side
+/// `2^-23` of the cloud's extent, the spacing of `f32` at that extent. A query from the far
+/// side of the cloud whose neighbours reach the crowd sees it at one distance and scans it
+/// whole, and the k-d tree has no work budget; with the crowds refused, a query scans at
+/// most that many tied points. Piles of identical points are cut to `kk` copies before
+/// this, so a cube over the limit holds distinct points closer together than any sensor
+/// resolves at that extent.
+fn check_crowds(points: &[Point3<f32>], kk: usize) -> Result<(), NotAScan> {
+    let n = points.len();
+    let limit = MIN_FALLBACK.max(64 * kk);
+    if n <= limit {
+        return Ok(());
+    }
+    let extent = (0..3)
+        .map(|a| {
+            let (lo, hi) = axis_range(n, TAILS[0], |i| f64::from(points[i][a]));
+            hi - lo
+        })
+        .fold(0.0f64, f64::max);
+    let side = extent * f64::from(f32::EPSILON);
+    if !(side > 0.0) {
+        return Ok(());
+    }
+    // Saturating casts: a coordinate beyond i64's cubes shares the last one (no sensor).
+    let cube = |p: &Point3<f32>| -> [i64; 3] {
+        std::array::from_fn(|a| (f64::from(p[a]) / side).floor() as i64)
+    };
+    let mut counts: rustc_hash::FxHashMap<[i64; 3], u32> = rustc_hash::FxHashMap::default();
+    let mut fullest = 0;
+    for p in points {
+        let c = counts.entry(cube(p)).or_insert(0);
+        *c += 1;
+        fullest = fullest.max(*c as usize);
+    }
+    if fullest > limit {
+        return Err(NotAScan::Crowd {
+            points: fullest,
+            side,
         });
     }
     Ok(())
@@ -550,7 +607,12 @@ pub fn mean_distances_bounded(
             })
     };
     let Some(index) = Index::build(points, typical, roles, stray) else {
-        return cut(None).unwrap_or_else(|| Ok(kdtree_threads(points, k, threads)));
+        return cut(None).unwrap_or_else(|| {
+            if per_point < u64::MAX {
+                check_crowds(points, kk)?;
+            }
+            Ok(kdtree_threads(points, k, threads))
+        });
     };
     if let Some(mean) = cut(Some(index.heaviest)) {
         return mean;
@@ -2404,6 +2466,38 @@ mod tests {
             assert_eq!(
                 mean_distances_threads(&two, None, k, t),
                 mean_distances_kdtree(&two, k),
+                "k {k}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_crowd_off_the_median_of_a_cloud_no_grid_suits_is_refused_before_the_kd_tree() {
+        let mut rng = ChaCha8Rng::seed_from_u64(37);
+        let mut u = |hi: f32| rng.gen_range(0.0..hi);
+        // Two patches a kilometre apart hold the median; 5000 points within 0.1 mm of the
+        // origin, far closer together than f32 resolves at the cloud's 1 km extent.
+        let mut pts: Vec<Point3<f32>> = Vec::new();
+        for i in 0..12_000 {
+            let (ox, oy) = if i % 2 == 0 { (1e6, 0.0) } else { (0.0, 1e6) };
+            pts.push(Point3::new(ox + u(5.0), oy + u(5.0), 0.0));
+        }
+        let patches = pts.clone();
+        pts.extend((0..5000).map(|_| Point3::new(u(0.1), u(0.1), u(0.1))));
+        assert!(fit_columns(pts.len(), |i, a| f64::from(pts[i][a]), 0.05).is_none());
+        assert_eq!(check_resolution(&pts), Ok(()), "not about the median");
+        let t = NonZeroUsize::new(2).expect("2");
+        for k in [10, 30] {
+            match mean_distances_bounded(&pts, None, k, t, 48) {
+                Err(NotAScan::Crowd { points, side }) => {
+                    assert!(points >= 5000 && side < 1.0, "{points} {side}")
+                }
+                other => panic!("k {k}: {:?}", other.map(|m| m.len())),
+            }
+            // The patches alone take the k-d tree, with its values.
+            assert_eq!(
+                mean_distances_bounded(&patches, None, k, t, 48),
+                Ok(mean_distances_kdtree(&patches, k)),
                 "k {k}"
             );
         }

@@ -77,6 +77,9 @@ pub enum FieldType {
 }
 
 /// A field of the file other than x, y, z, with its values for the kept points.
+///
+/// The values are kept as the file stores them (`size` little-endian bytes each), so a file
+/// of many narrow fields does not grow in memory; [`ExtraField::value`] widens one.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ExtraField {
     /// Field name as in FIELDS (`rgb`, `intensity`, `normal_x`, ...; `_` for padding).
@@ -87,9 +90,29 @@ pub struct ExtraField {
     pub size: usize,
     /// Elements per point.
     pub count: usize,
-    /// `count` values per kept point, point-major. Integers and `rgb` packed floats are
-    /// widened losslessly to `f64` (an `F 4` rgb keeps its bit pattern as a float value).
-    pub values: Vec<f64>,
+    /// `count` elements of `size` bytes per kept point, point-major, little-endian.
+    pub data: Vec<u8>,
+}
+
+impl ExtraField {
+    /// Element `c` of kept point `point`, widened losslessly to `f64` (an `F 4` rgb keeps
+    /// its bit pattern as a float value); `None` past the end.
+    pub fn value(&self, point: usize, c: usize) -> Option<f64> {
+        if c >= self.count {
+            return None;
+        }
+        let at = (point * self.count + c) * self.size;
+        self.data
+            .get(at..at + self.size)
+            .map(|b| element(self.kind, b))
+    }
+
+    /// Every element of every kept point, point-major, widened to `f64`.
+    pub fn values(&self) -> impl Iterator<Item = f64> + '_ {
+        self.data
+            .chunks_exact(self.size)
+            .map(|b| element(self.kind, b))
+    }
 }
 
 /// A PCD file read into memory.
@@ -118,6 +141,8 @@ struct Field {
     count: usize,
     /// Byte offset inside a binary record.
     offset: usize,
+    /// Position in FIELDS.
+    index: usize,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -129,6 +154,8 @@ enum Data {
 
 struct Header {
     fields: Vec<Field>,
+    /// Where x, y and z are in `fields`.
+    axes: [usize; 3],
     width: usize,
     height: usize,
     points: usize,
@@ -157,15 +184,16 @@ pub fn read_from<R: Read>(mut r: R) -> Result<PcdFile, PcdError> {
 }
 
 /// Parses a whole PCD file held in memory.
+///
+/// The points are decoded straight from the file's bytes: besides the file, memory holds the
+/// points (12 bytes each) and the extra fields as stored, whatever the header declares.
 pub fn parse(bytes: &[u8]) -> Result<PcdFile, PcdError> {
     let header = parse_header(bytes)?;
     let data = &bytes[header.data_start..];
-    // Per point: the xyz columns, then the extras; decoders fill `values` point-major.
-    let per_point: usize = header.fields.iter().map(|f| f.count).sum();
-    let values = match header.data {
-        Data::Ascii => decode_ascii(&header, data, per_point)?,
+    let rec = header.record_size();
+    match header.data {
+        Data::Ascii => decode_ascii(&header, data),
         Data::Binary => {
-            let rec = header.record_size();
             let need = rec * header.points;
             if data.len() < need {
                 return Err(PcdError::Truncated {
@@ -173,14 +201,32 @@ pub fn parse(bytes: &[u8]) -> Result<PcdFile, PcdError> {
                     got: data.len(),
                 });
             }
-            decode_records(&header, &data[..need], per_point)
+            let mut out = Assembler::new(&header, header.points);
+            for r in data[..need].chunks_exact(rec) {
+                out.push(|f| &r[f.offset..f.offset + f.size * f.count]);
+            }
+            out.finish()
         }
         Data::Compressed => {
             let raw = decompress_block(&header, data)?;
-            decode_field_major(&header, &raw, per_point)
+            // binary_compressed stores each field for all points, one field after the other.
+            let mut starts = Vec::with_capacity(header.fields.len());
+            let mut block = 0;
+            for f in &header.fields {
+                starts.push(block);
+                block += f.size * f.count * header.points;
+            }
+            let mut out = Assembler::new(&header, header.points);
+            for p in 0..header.points {
+                out.push(|f| {
+                    let stride = f.size * f.count;
+                    let at = starts[f.index] + p * stride;
+                    &raw[at..at + stride]
+                });
+            }
+            out.finish()
         }
-    };
-    assemble(&header, &values, per_point)
+    }
 }
 
 fn header_err(line: usize, message: impl Into<String>) -> PcdError {
@@ -333,13 +379,15 @@ fn parse_header(bytes: &[u8]) -> Result<Header, PcdError> {
                         size,
                         count,
                         offset,
+                        index: fields.len(),
                     });
                     offset = size
                         .checked_mul(count)
                         .and_then(|b| offset.checked_add(b))
                         .ok_or_else(|| header_err(line_no, "record size overflows"))?;
                 }
-                for axis in ["x", "y", "z"] {
+                let mut axes = [0; 3];
+                for (slot, axis) in axes.iter_mut().zip(["x", "y", "z"]) {
                     match fields.iter().find(|f| f.name == axis) {
                         None => return Err(header_err(line_no, format!("no field {axis:?}"))),
                         Some(f) if f.count != 1 => {
@@ -348,7 +396,7 @@ fn parse_header(bytes: &[u8]) -> Result<Header, PcdError> {
                                 format!("field {axis:?} has COUNT {}", f.count),
                             ));
                         }
-                        Some(_) => {}
+                        Some(f) => *slot = f.index,
                     }
                 }
                 if offset.checked_mul(points).is_none() {
@@ -362,6 +410,7 @@ fn parse_header(bytes: &[u8]) -> Result<Header, PcdError> {
                 }
                 return Ok(Header {
                     fields,
+                    axes,
                     width,
                     height,
                     points,
@@ -388,20 +437,6 @@ fn element(kind: FieldType, bytes: &[u8]) -> f64 {
             ((i64::from_le_bytes(b8) << shift) >> shift) as f64
         }
     }
-}
-
-fn decode_records(h: &Header, data: &[u8], per_point: usize) -> Vec<f64> {
-    let rec = h.record_size();
-    let mut values = Vec::with_capacity(per_point * h.points);
-    for r in data.chunks_exact(rec) {
-        for f in &h.fields {
-            for c in 0..f.count {
-                let at = f.offset + c * f.size;
-                values.push(element(f.kind, &r[at..at + f.size]));
-            }
-        }
-    }
-    values
 }
 
 /// Most points a file may declare: 200 M (2.4 GB of xyz, minutes of a 1280-point profiler at
@@ -447,123 +482,167 @@ fn decompress_block(h: &Header, data: &[u8]) -> Result<Vec<u8>, PcdError> {
     Ok(lzf::decompress(body, need)?)
 }
 
-fn decode_field_major(h: &Header, raw: &[u8], per_point: usize) -> Vec<f64> {
-    // binary_compressed stores each field for all points, one field after the other.
-    let mut values = vec![0.0; per_point * h.points];
-    let mut block = 0;
-    let mut column = 0;
-    for f in &h.fields {
-        let stride = f.size * f.count;
-        for p in 0..h.points {
-            for c in 0..f.count {
-                let at = block + p * stride + c * f.size;
-                values[p * per_point + column + c] = element(f.kind, &raw[at..at + f.size]);
-            }
-        }
-        block += stride * h.points;
-        column += f.count;
-    }
-    values
-}
-
-fn decode_ascii(h: &Header, data: &[u8], per_point: usize) -> Result<Vec<f64>, PcdError> {
+fn decode_ascii(h: &Header, data: &[u8]) -> Result<PcdFile, PcdError> {
     let text = std::str::from_utf8(data).map_err(|e| PcdError::Ascii {
         point: 0,
         message: format!("data is not UTF-8 text (byte {})", e.valid_up_to()),
     })?;
     // Each value takes at least two bytes ("0 "): the data's length bounds what is reserved,
     // whatever the header declares.
-    let mut values = Vec::with_capacity(per_point.saturating_mul(h.points).min(data.len() / 2 + 1));
+    let per_point: usize = h.fields.iter().map(|f| f.count).sum();
+    let mut out = Assembler::new(h, h.points.min(data.len() / (2 * per_point) + 1));
+    // Each line is stored as the binary record it stands for, then taken as one.
+    let mut record = vec![0u8; h.record_size()];
     let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
     for point in 0..h.points {
         let line = lines.next().ok_or(PcdError::Truncated {
             expected: h.points,
             got: point,
         })?;
-        let before = values.len();
-        for (i, w) in line.split_whitespace().enumerate() {
-            if i >= per_point {
-                return Err(PcdError::Ascii {
+        let mut words = line.split_whitespace();
+        let mut n = 0;
+        for f in &h.fields {
+            for c in 0..f.count {
+                let w = words.next().ok_or_else(|| PcdError::Ascii {
                     point,
-                    message: format!("more than {per_point} values"),
-                });
+                    message: format!("{n} values, {per_point} expected"),
+                })?;
+                let at = f.offset + c * f.size;
+                ascii_element(f, w, &mut record[at..at + f.size]).ok_or_else(|| {
+                    PcdError::Ascii {
+                        point,
+                        message: format!(
+                            "{w:?} is not a number of field {:?} ({:?} {})",
+                            f.name, f.kind, f.size
+                        ),
+                    }
+                })?;
+                n += 1;
             }
-            let v = w.parse::<f64>().map_err(|_| PcdError::Ascii {
-                point,
-                message: format!("{w:?} is not a number"),
-            })?;
-            values.push(v);
         }
-        if values.len() - before != per_point {
+        if words.next().is_some() {
             return Err(PcdError::Ascii {
                 point,
-                message: format!("{} values, {per_point} expected", values.len() - before),
+                message: format!("more than {per_point} values"),
             });
         }
+        out.push(|f| &record[f.offset..f.offset + f.size * f.count]);
     }
-    Ok(values)
+    out.finish()
 }
 
-fn assemble(h: &Header, values: &[f64], per_point: usize) -> Result<PcdFile, PcdError> {
-    let column_of = |name: &str| -> usize {
-        let mut col = 0;
-        for f in &h.fields {
-            if f.name == name {
-                return col;
+/// Writes the text `w` of one element of field `f` into `out` (`f.size` bytes) as the binary
+/// form stores it; `None` if it is not such a number. Floats are rounded once, to their own
+/// size; integers may be written as integral floats (`3.0`) but must fit the field.
+fn ascii_element(f: &Field, w: &str, out: &mut [u8]) -> Option<()> {
+    match (f.kind, f.size) {
+        (FieldType::Float, 4) => out.copy_from_slice(&w.parse::<f32>().ok()?.to_le_bytes()),
+        (FieldType::Float, _) => out.copy_from_slice(&w.parse::<f64>().ok()?.to_le_bytes()),
+        (FieldType::Unsigned, n) => {
+            let v = w.parse::<u64>().ok().or_else(|| {
+                let v = w.parse::<f64>().ok()?;
+                (v.fract() == 0.0 && (0.0..18_446_744_073_709_551_616.0).contains(&v))
+                    .then_some(v as u64)
+            })?;
+            if n < 8 && v >> (8 * n) != 0 {
+                return None;
             }
-            col += f.count;
+            out.copy_from_slice(&v.to_le_bytes()[..n]);
         }
-        col
-    };
-    let (cx, cy, cz) = (column_of("x"), column_of("y"), column_of("z"));
-    let mut extra: Vec<(usize, ExtraField)> = Vec::new();
-    let mut col = 0;
-    for f in &h.fields {
-        if !matches!(f.name.as_str(), "x" | "y" | "z") {
-            let field = ExtraField {
-                name: f.name.clone(),
-                kind: f.kind,
-                size: f.size,
-                count: f.count,
-                values: Vec::new(),
-            };
-            extra.push((col, field));
-        }
-        col += f.count;
-    }
-    let mut points = Vec::with_capacity(h.points);
-    let mut skipped = 0;
-    let organised = h.height > 1;
-    let mut row_starts = Vec::new();
-    for (i, v) in values.chunks_exact(per_point).enumerate() {
-        if organised && i % h.width.max(1) == 0 {
-            row_starts.push(points.len());
-        }
-        let p = Point3::new(v[cx] as f32, v[cy] as f32, v[cz] as f32);
-        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
-            skipped += 1;
-            continue;
-        }
-        points.push(p);
-        for (c, f) in &mut extra {
-            f.values.extend_from_slice(&v[*c..*c + f.count]);
+        (FieldType::Signed, n) => {
+            let v = w.parse::<i64>().ok().or_else(|| {
+                let v = w.parse::<f64>().ok()?;
+                (v.fract() == 0.0
+                    && (-9_223_372_036_854_775_808.0..9_223_372_036_854_775_808.0).contains(&v))
+                .then_some(v as i64)
+            })?;
+            let bits = 8 * n as u32;
+            if n < 8 && (v < -(1i64 << (bits - 1)) || v >= 1i64 << (bits - 1)) {
+                return None;
+            }
+            out.copy_from_slice(&v.to_le_bytes()[..n]);
         }
     }
-    let len = points.len();
-    let rows = if organised {
-        // Starts are non-decreasing and within the kept points by construction.
-        Some(Profiles::new(row_starts, len).map_err(|e| header_err(0, e.to_string()))?)
-    } else {
-        None
-    };
-    Ok(PcdFile {
-        cloud: PointCloud::new(points),
-        width: h.width,
-        height: h.height,
-        skipped_non_finite: skipped,
-        extra: extra.into_iter().map(|(_, f)| f).collect(),
-        rows,
-    })
+    Some(())
+}
+
+/// Builds the [`PcdFile`] point by point from each field's stored bytes.
+struct Assembler<'h> {
+    h: &'h Header,
+    /// x, y, z.
+    axes: [&'h Field; 3],
+    points: Vec<Point3<f32>>,
+    /// The other fields, with what is kept of them.
+    extra: Vec<(&'h Field, ExtraField)>,
+    skipped: usize,
+    row_starts: Vec<usize>,
+    /// Points seen, kept or not.
+    seen: usize,
+}
+
+impl<'h> Assembler<'h> {
+    /// Room for `capacity` points (a bound the caller has checked against the data).
+    fn new(h: &'h Header, capacity: usize) -> Self {
+        let extra = h
+            .fields
+            .iter()
+            .filter(|f| !matches!(f.name.as_str(), "x" | "y" | "z"))
+            .map(|f| {
+                let field = ExtraField {
+                    name: f.name.clone(),
+                    kind: f.kind,
+                    size: f.size,
+                    count: f.count,
+                    data: Vec::with_capacity(capacity * f.size * f.count),
+                };
+                (f, field)
+            })
+            .collect();
+        Assembler {
+            h,
+            axes: h.axes.map(|i| &h.fields[i]),
+            points: Vec::with_capacity(capacity),
+            extra,
+            skipped: 0,
+            row_starts: Vec::new(),
+            seen: 0,
+        }
+    }
+
+    /// One point; `bytes(f)` is field `f`'s `size * count` bytes for it.
+    fn push<'b>(&mut self, bytes: impl Fn(&Field) -> &'b [u8]) {
+        if self.h.height > 1 && self.seen % self.h.width.max(1) == 0 {
+            self.row_starts.push(self.points.len());
+        }
+        self.seen += 1;
+        let [x, y, z] = self.axes.map(|f| element(f.kind, bytes(f)) as f32);
+        if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+            self.skipped += 1;
+            return;
+        }
+        self.points.push(Point3::new(x, y, z));
+        for (f, kept) in &mut self.extra {
+            kept.data.extend_from_slice(bytes(f));
+        }
+    }
+
+    fn finish(self) -> Result<PcdFile, PcdError> {
+        let len = self.points.len();
+        let rows = if self.h.height > 1 {
+            // Starts are non-decreasing and within the kept points by construction.
+            Some(Profiles::new(self.row_starts, len).map_err(|e| header_err(0, e.to_string()))?)
+        } else {
+            None
+        };
+        Ok(PcdFile {
+            cloud: PointCloud::new(self.points),
+            width: self.h.width,
+            height: self.h.height,
+            skipped_non_finite: self.skipped,
+            extra: self.extra.into_iter().map(|(_, f)| f).collect(),
+            rows,
+        })
+    }
 }
 
 /// Writes `cloud` as a PCD v0.7 file with fields `x y z` (F32).
@@ -673,9 +752,14 @@ mod tests {
         );
         let names: Vec<&str> = file.extra.iter().map(|e| e.name.as_str()).collect();
         assert_eq!(names, ["tag", "label", "ring"]);
-        assert_eq!(file.extra[0].values, vec![-2.0, 7.0, 5.0, -300.0]);
-        assert_eq!(file.extra[1].values, vec![200.0, 1.0]);
-        assert_eq!(file.extra[2].values, vec![65535.0, 0.0]);
+        assert_eq!(
+            file.extra[0].values().collect::<Vec<_>>(),
+            [-2.0, 7.0, 5.0, -300.0]
+        );
+        assert_eq!(file.extra[1].values().collect::<Vec<_>>(), [200.0, 1.0]);
+        assert_eq!(file.extra[2].values().collect::<Vec<_>>(), [65535.0, 0.0]);
+        assert_eq!(file.extra[0].value(1, 1), Some(-300.0));
+        assert_eq!(file.extra[0].value(2, 0), None);
     }
 
     #[test]
@@ -685,7 +769,7 @@ mod tests {
         let file = parse(f).expect("valid file");
         assert_eq!(file.skipped_non_finite, 3);
         assert_eq!(file.cloud.len(), 3);
-        assert_eq!(file.extra[0].values, vec![1.0, 3.0, 6.0]);
+        assert_eq!(file.extra[0].values().collect::<Vec<_>>(), [1.0, 3.0, 6.0]);
         let rows = file.rows.expect("organised");
         assert_eq!(rows.starts(), &[0, 2]);
         assert_eq!(rows.points(), 3);
