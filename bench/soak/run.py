@@ -8,11 +8,14 @@ process's resident memory and open file descriptors and, at the end, every drop 
 Run from the repository root, with the workspace built and nothing else on the demo's ports.
 It writes the scene to out/soak/soak.toml (deploy/sim/clean.toml with the part and its raster
 stretched to last MINUTES) and the demo's output to out/soak/. It prints one line per sample,
-then per process: RSS after the first minute and at the end (growth in %), file descriptors
-(min and max), and every non-zero counter whose name says dropped, rejected or failed.
-Exit code 0 when the demo printed the whole layer with no pause, every service's RSS grew
-less than 5 % over the second half of the run (the growth since the first minute is printed
-too: the allocator's warm-up) and no service's file descriptor count grew.
+then per process: its peak RSS in each third of the run after the first minute (growth in
+%), file descriptors (min and max), and every non-zero counter whose name says dropped,
+rejected or failed.
+Exit code 0 when the demo printed the whole layer with no pause, no service's peak RSS in
+the last third of the run (after its first minute) is 5 % or more above its peak in the
+middle third (a window's buffers swing the RSS between samples; a leak raises the peak all
+along), and no service's file descriptor count grew. Each change of a drop counter is
+printed with the sample it was seen at, so that every drop can be placed in time.
 """
 
 import argparse
@@ -108,11 +111,18 @@ def main():
             if s:
                 series[p].append((now, pid, s[0], s[1]))
                 line.append("%s %.0fM/%dfd" % (p, s[0] / 1024, s[1]))
+        new = []
         for p, port in METRICS.items():
             d = drops(port)
+            for k, v in sorted(d.items()):
+                was = last_drops.get(p, {}).get(k, 0.0)
+                if v != was:
+                    new.append("%s %s %+g" % (p, k.replace("layerguard_", ""), v - was))
             if d:
                 last_drops[p] = d
         print("%6.0f s  %s" % (now, "  ".join(line)), flush=True)
+        for n in new:
+            print("          drop: %s" % n, flush=True)
     print()
     ok = True
     for p in PROCS:
@@ -123,20 +133,23 @@ def main():
             continue
         pids = {x[1] for x in pts}
         warm = [x for x in pts if x[0] >= 60.0] or pts
-        half = [x for x in pts if x[0] >= pts[-1][0] / 2] or pts
         fds = [x[3] for x in warm]
-        # RSS at a point: the median of three samples (a window's buffers come and go).
-        at = lambda xs: sorted(x[2] for x in xs)[len(xs) // 2]
-        first, mid, last = at(warm[:3]), at(half[:3]), at(half[-3:])
+        # A window's buffers come and go (RSS swings by a window's worth between samples),
+        # so the measure is the high-water mark: the highest RSS of the last third of the
+        # run against the highest of the middle third. A leak raises it all along; the
+        # allocator's warm-up and a window's buffers do not.
+        third = len(warm) // 3 or 1
+        first = max(x[2] for x in warm[:third])
+        mid = max(x[2] for x in warm[third:2 * third] or warm)
+        last = max(x[2] for x in warm[2 * third:] or warm)
         growth = 100.0 * (last - first) / max(first, 1)
         leak = 100.0 * (last - mid) / max(mid, 1)
         verdict = ""
-        # A leak grows all along; the allocator's warm-up stops: judged on the second half.
         if p in METRICS and (leak >= 5.0 or fds[-1] > fds[0] or len(pids) > 1):
             verdict = "  <- over the limits" if len(pids) == 1 else "  <- restarted"
             ok = False
-        print("%-18s RSS %6.1f (1 min) %6.1f (half) %6.1f MiB (end): %+5.1f %% since 1 min, %+5.1f %% "
-              "over the second half  fds %d..%d%s" % (
+        print("%-18s peak RSS %6.1f (1st third) %6.1f (2nd) %6.1f MiB (3rd): %+5.1f %% over the run, "
+              "%+5.1f %% over the last third  fds %d..%d%s" % (
                   p, first / 1024, mid / 1024, last / 1024, growth, leak, min(fds), max(fds), verdict))
     for p, d in sorted(last_drops.items()):
         for k, v in sorted(d.items()):
