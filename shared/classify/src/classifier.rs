@@ -22,6 +22,8 @@ use crate::knn::{Knn, KnnParams};
 use crate::mlp::{Mlp, MlpParams};
 use crate::scale::Standardizer;
 use crate::tree::{Boosted, Forest, Tree};
+// The tree families' hyperparameters live with the trees; named here with the others.
+pub use crate::tree::{AdaBoostParams, Criterion, ForestParams, Splitter, TreeParams};
 use crate::{Error, Label};
 
 /// The eight classifier families of the paper, in its order.
@@ -115,66 +117,6 @@ impl Default for SvmParams {
     }
 }
 
-/// Split quality of a tree.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Criterion {
-    /// Gini impurity.
-    Gini,
-    /// Entropy (information gain).
-    Entropy,
-}
-
-/// How a tree node picks its split.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Splitter {
-    /// The best threshold of every feature.
-    Best,
-    /// One uniform random threshold per feature, the best of those (the paper's optimum).
-    Random,
-}
-
-/// Decision-tree hyperparameters. Defaults are the paper's optimum: Gini, random splitter,
-/// depth 4, minimum split 2, minimum leaf 1.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TreeParams {
-    /// Split quality.
-    pub criterion: Criterion,
-    /// Split search.
-    pub splitter: Splitter,
-    /// Maximum depth (`None`: grow until pure).
-    pub max_depth: Option<usize>,
-    /// Minimum samples to split a node, ≥ 2.
-    pub min_samples_split: usize,
-    /// Minimum samples in a leaf, ≥ 1 (default 1).
-    pub min_samples_leaf: usize,
-}
-
-impl Default for TreeParams {
-    fn default() -> Self {
-        Self {
-            criterion: Criterion::Gini,
-            splitter: Splitter::Random,
-            max_depth: Some(4),
-            min_samples_split: 2,
-            min_samples_leaf: 1,
-        }
-    }
-}
-
-impl TreeParams {
-    fn check(&self) -> Result<(), Error> {
-        if self.min_samples_split < 2 || self.min_samples_leaf < 1 || self.max_depth == Some(0) {
-            return Err(Error::Params(
-                "tree needs min_samples_split ≥ 2, min_samples_leaf ≥ 1, max_depth ≥ 1".into(),
-            ));
-        }
-        Ok(())
-    }
-}
-
 /// Gaussian naive Bayes hyperparameters. Default: the paper's (and scikit-learn's) 1e-9.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -187,58 +129,6 @@ impl Default for NbParams {
     fn default() -> Self {
         Self {
             var_smoothing: 1e-9,
-        }
-    }
-}
-
-/// Random-forest hyperparameters. Defaults are the paper's optimum: 4 trees of depth 3,
-/// Gini, minimum split 4, every feature offered to every tree.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ForestParams {
-    /// Number of trees, ≥ 1.
-    pub n_estimators: usize,
-    /// The trees' parameters.
-    pub tree: TreeParams,
-    /// Fraction of the features drawn (without replacement) for each tree, in (0, 1]
-    /// (scikit-learn draws per split instead).
-    pub feature_proportion: f64,
-}
-
-impl Default for ForestParams {
-    fn default() -> Self {
-        Self {
-            n_estimators: 4,
-            tree: TreeParams {
-                splitter: Splitter::Best,
-                max_depth: Some(3),
-                min_samples_split: 4,
-                ..TreeParams::default()
-            },
-            feature_proportion: 1.0,
-        }
-    }
-}
-
-/// AdaBoost (SAMME) hyperparameters. Defaults are the paper's optimum: 10 estimators, with
-/// scikit-learn's base learner (a depth-1 stump) and learning rate 1.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct AdaBoostParams {
-    /// Maximum number of boosting rounds, ≥ 1.
-    pub n_estimators: usize,
-    /// Shrinkage of each learner's weight, > 0.
-    pub learning_rate: f64,
-    /// Depth of the base trees, ≥ 1.
-    pub max_depth: usize,
-}
-
-impl Default for AdaBoostParams {
-    fn default() -> Self {
-        Self {
-            n_estimators: 10,
-            learning_rate: 1.0,
-            max_depth: 1,
         }
     }
 }

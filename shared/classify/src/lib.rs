@@ -183,3 +183,11 @@ pub(crate) fn argmax_first(v: &[f64]) -> usize {
     }
     best
 }
+
+/// Mixes a seed with a stream number (SplitMix64 finaliser), so derived seeds are unrelated.
+pub fn derive_seed(seed: u64, stream: u64) -> u64 {
+    let mut z = seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}

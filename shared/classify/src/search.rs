@@ -26,7 +26,7 @@ use crate::classifier::{
 use crate::gp::GpParams;
 use crate::knn::{Algorithm, KnnParams, Weights};
 use crate::mlp::{Activation, LearningRate, MlpParams, Solver};
-use crate::{Error, Kind, Label, Params, Pipeline};
+use crate::{Error, Kind, Label, Params, Pipeline, derive_seed};
 
 /// Stack of a grid-search worker thread, bytes: reserved, touched only as deep as a fit
 /// recurses.
@@ -75,14 +75,6 @@ impl SearchConfig {
             n => n,
         }
     }
-}
-
-/// Mixes a seed with a stream number (SplitMix64 finaliser), so derived seeds are unrelated.
-pub fn derive_seed(seed: u64, stream: u64) -> u64 {
-    let mut z = seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 /// Row indices of each class, each list shuffled.

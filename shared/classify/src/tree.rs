@@ -24,8 +24,119 @@ use serde::{Deserialize, Serialize};
 
 use ndarray::ArrayView2;
 
-use crate::classifier::{AdaBoostParams, Criterion, ForestParams, Splitter, TreeParams};
-use crate::{Error, Label};
+use crate::{Error, Label, derive_seed};
+
+/// Split quality of a tree.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Criterion {
+    /// Gini impurity.
+    Gini,
+    /// Entropy (information gain).
+    Entropy,
+}
+
+/// How a tree node picks its split.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Splitter {
+    /// The best threshold of every feature.
+    Best,
+    /// One uniform random threshold per feature, the best of those (the paper's optimum).
+    Random,
+}
+
+/// Decision-tree hyperparameters. Defaults are the paper's optimum: Gini, random splitter,
+/// depth 4, minimum split 2, minimum leaf 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TreeParams {
+    /// Split quality.
+    pub criterion: Criterion,
+    /// Split search.
+    pub splitter: Splitter,
+    /// Maximum depth (`None`: grow until pure).
+    pub max_depth: Option<usize>,
+    /// Minimum samples to split a node, ≥ 2.
+    pub min_samples_split: usize,
+    /// Minimum samples in a leaf, ≥ 1 (default 1).
+    pub min_samples_leaf: usize,
+}
+
+impl Default for TreeParams {
+    fn default() -> Self {
+        Self {
+            criterion: Criterion::Gini,
+            splitter: Splitter::Random,
+            max_depth: Some(4),
+            min_samples_split: 2,
+            min_samples_leaf: 1,
+        }
+    }
+}
+
+impl TreeParams {
+    pub(crate) fn check(&self) -> Result<(), Error> {
+        if self.min_samples_split < 2 || self.min_samples_leaf < 1 || self.max_depth == Some(0) {
+            return Err(Error::Params(
+                "tree needs min_samples_split ≥ 2, min_samples_leaf ≥ 1, max_depth ≥ 1".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Random-forest hyperparameters. Defaults are the paper's optimum: 4 trees of depth 3,
+/// Gini, minimum split 4, every feature offered to every tree.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForestParams {
+    /// Number of trees, ≥ 1.
+    pub n_estimators: usize,
+    /// The trees' parameters.
+    pub tree: TreeParams,
+    /// Fraction of the features drawn (without replacement) for each tree, in (0, 1]
+    /// (scikit-learn draws per split instead).
+    pub feature_proportion: f64,
+}
+
+impl Default for ForestParams {
+    fn default() -> Self {
+        Self {
+            n_estimators: 4,
+            tree: TreeParams {
+                splitter: Splitter::Best,
+                max_depth: Some(3),
+                min_samples_split: 4,
+                ..TreeParams::default()
+            },
+            feature_proportion: 1.0,
+        }
+    }
+}
+
+/// AdaBoost (SAMME) hyperparameters. Defaults are the paper's optimum: 10 estimators, with
+/// scikit-learn's base learner (a depth-1 stump) and learning rate 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaBoostParams {
+    /// Maximum number of boosting rounds, ≥ 1.
+    pub n_estimators: usize,
+    /// Shrinkage of each learner's weight, > 0.
+    pub learning_rate: f64,
+    /// Depth of the base trees, ≥ 1.
+    pub max_depth: usize,
+}
+
+impl Default for AdaBoostParams {
+    fn default() -> Self {
+        Self {
+            n_estimators: 10,
+            learning_rate: 1.0,
+            max_depth: 1,
+        }
+    }
+}
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -446,13 +557,7 @@ impl Boosted {
         let mut w = vec![1.0 / n as f64; n];
         let (mut trees, mut weights) = (Vec::new(), Vec::new());
         for round in 0..p.n_estimators {
-            let tree = Tree::fit(
-                &base,
-                x,
-                y,
-                Some(&w),
-                crate::search::derive_seed(seed, round as u64),
-            )?;
+            let tree = Tree::fit(&base, x, y, Some(&w), derive_seed(seed, round as u64))?;
             let pred = tree.predict_unchecked(x);
             let total: f64 = w.iter().sum();
             let error: f64 = w
