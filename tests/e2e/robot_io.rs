@@ -1,7 +1,7 @@
 //! robot-io against the robot-controller emulator over real TCP on loopback, and against a
 //! controller that answers garbage: state flows, a pause is executed and read back from
 //! the emulator, the emulator killed and restarted mid-stream is survived without a bogus
-//! pose, a garbage reply and a refused command are errors that are never acknowledged.
+//! pose and a pause is executed on it after, a garbage reply and a refused command are errors that are never acknowledged.
 
 use std::io::{Read, Write};
 use std::net::TcpListener;
@@ -95,6 +95,7 @@ fn the_emulator_killed_and_restarted_mid_stream_is_survived_without_a_bogus_pose
     } = Bus::new("rio2")?;
     let mut emu = robot_emulator(&p, dir.path(), &[])?;
     let states = rt.block_on(Collected::<RobotState>::on(&session, cell.robot_state()))?;
+    let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let mut rio = robot_io(&p, &router, "rio2", "", dir.path())?;
     wait_until(Duration::from_secs(30), "state samples", || {
         states.len() > 20
@@ -156,6 +157,17 @@ fn the_emulator_killed_and_restarted_mid_stream_is_survived_without_a_bogus_pose
             "{s:?}"
         );
     }
+    // The restarted controller prints again, and a pause from the bus is executed on it.
+    wait_until(
+        Duration::from_secs(30),
+        "the restarted robot to print",
+        || emulator_state(p.sim_link).is_ok_and(|e| e.moving && e.laser_on),
+    )?;
+    let reply = command(&rt, &session, &cell, &replies, &pause(9))?;
+    assert!(reply.ok, "{reply:?}");
+    let e = emulator_state(p.sim_link)?;
+    assert!(!e.moving && !e.laser_on && e.laser_power == 0.0, "{e:?}");
+    outputs_read_zero(p.sim_link, &LASER_OUTPUTS)?;
     assert!(
         rio.try_status().is_none(),
         "robot-io died: {}",
