@@ -74,6 +74,9 @@ def files(rng):
     n = 357_913_941
     out.append(("48.8 MB binary_compressed declaring 4.29 GB",
                 compressed(n, os.urandom(48_800_000), 12 * n), None, "clean"))
+    n = 199_999_999
+    out.append(("48.8 MB binary_compressed declaring 2.4 GB (under the caps)",
+                compressed(n, os.urandom(48_800_000)), None, "clean"))
     n = 3_000_000
     bomb = lzf_bomb(12 * n)
     out.append((f"{len(bomb) / 1e6:.2f} MB valid LZF holding 36 MB of zeros", compressed(n, bomb), 12 * n, "clean"))
