@@ -442,6 +442,17 @@ pub enum NotAScan {
 /// [`mean_distances_bounded`] refuses it.
 const MAX_BELOW_RESOLUTION: f64 = 0.01;
 
+/// The cloud's extent without its few farthest points: the largest spread, over the three
+/// axes, between the quantiles [`TAILS`]`[0]` from each end.
+fn bulk_extent(points: &[Point3<f32>]) -> f64 {
+    (0..3)
+        .map(|a| {
+            let (lo, hi) = axis_range(points.len(), TAILS[0], |i| f64::from(points[i][a]));
+            hi - lo
+        })
+        .fold(0.0f64, f64::max)
+}
+
 /// Refuses a cloud whose points crowd one place (its median point) below the resolution of `f32` at the
 /// cloud's extent (see [`NotAScan::BelowResolution`]): every query from farther out sees
 /// them all at one distance and scans them all, a k-d tree's as much as the grid's.
@@ -451,12 +462,7 @@ fn check_resolution(points: &[Point3<f32>]) -> Result<(), NotAScan> {
     if n < MIN_FALLBACK {
         return Ok(());
     }
-    let extent = (0..3)
-        .map(|a| {
-            let (lo, hi) = axis_range(n, TAILS[0], |i| f64::from(points[i][a]));
-            hi - lo
-        })
-        .fold(0.0f64, f64::max);
+    let extent = bulk_extent(points);
     let radius = extent * f64::from(f32::EPSILON) * 0.5;
     let r2 = radius * radius;
     // The crowd gathers where floats are dense, about 0 on each axis; the median of each
@@ -498,12 +504,7 @@ fn check_crowds(points: &[Point3<f32>], kk: usize) -> Result<(), NotAScan> {
     if n <= limit {
         return Ok(());
     }
-    let extent = (0..3)
-        .map(|a| {
-            let (lo, hi) = axis_range(n, TAILS[0], |i| f64::from(points[i][a]));
-            hi - lo
-        })
-        .fold(0.0f64, f64::max);
+    let extent = bulk_extent(points);
     let side = extent * f64::from(f32::EPSILON);
     if !(side > 0.0) {
         return Ok(());
