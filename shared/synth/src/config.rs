@@ -31,8 +31,6 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::error::SynthError;
-use crate::path::RasterParams;
-use crate::scanner::LineScannerParams;
 
 /// A whole scene file: the build, its surface texture and defects, the sensor nuisances, and
 /// (for the emulators) the scanner and tool path to use on it.
@@ -451,6 +449,87 @@ pub enum DefectConfig {
 
 fn default_flank() -> f64 {
     0.3
+}
+
+/// Parameters of a raster path. Validated by [`crate::path::RasterPath::over_top`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RasterParams {
+    /// Distance between passes, mm, in [0.2, 100]. Default: the part's track pitch (the
+    /// robot prints and scans one track per pass).
+    pub pitch: Option<f64>,
+    /// TCP speed along a pass, mm/s, in [1, 500] (the paper prints at 20–30). Default 25.
+    pub speed: f64,
+    /// Height of the TCP above the nominal top, mm, in [0, 500]. Default 10.
+    pub standoff: f64,
+    /// Travel past the top at each end of a pass, mm, in [0, 500]. Default 40.
+    pub overrun: f64,
+    /// Rotation of the tool about its axis from the track direction, degrees, in
+    /// [-360, 360]. Default 0.
+    pub tool_yaw_deg: f64,
+}
+
+impl Default for RasterParams {
+    fn default() -> Self {
+        Self {
+            pitch: None,
+            speed: 25.0,
+            standoff: 10.0,
+            overrun: 40.0,
+            tool_yaw_deg: 0.0,
+        }
+    }
+}
+
+/// Parameters of a laser line profiler; the defaults are a scanCONTROL 2950-50 (see
+/// [`crate::scanner`]). Validate with [`LineScannerParams::check`] (in `scanner.rs`, beside
+/// the scanner it builds).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LineScannerParams {
+    /// Points per profile: 160 to 1280 in steps of 160. Default 1280.
+    pub points: u32,
+    /// Start of the measuring range, mm from the sensor, > 0. Default 70.
+    pub z_near: f64,
+    /// End of the measuring range, mm, > `z_near`. Default 120.
+    pub z_far: f64,
+    /// Line width at `z_near`, mm, > 0. Default 42.
+    pub width_near: f64,
+    /// Line width at `z_far`, mm, > `width_near`. Default 58.
+    pub width_far: f64,
+    /// Offset of the camera from the laser plane along sensor y, mm, |b| in [5, 500] (the
+    /// sign picks the side). Default 40.
+    pub camera_baseline: f64,
+    /// Standard deviation of the depth noise, mm, in [0, 1]. Default 0.01.
+    pub noise_sigma: f64,
+}
+
+impl Default for LineScannerParams {
+    fn default() -> Self {
+        Self {
+            points: 1280,
+            z_near: 70.0,
+            z_far: 120.0,
+            width_near: 42.0,
+            width_far: 58.0,
+            camera_baseline: 40.0,
+            noise_sigma: 0.01,
+        }
+    }
+}
+
+impl LineScannerParams {
+    /// Sets the points per profile.
+    pub fn points(mut self, points: u32) -> Self {
+        self.points = points;
+        self
+    }
+
+    /// Sets the depth noise.
+    pub fn noise_sigma(mut self, sigma: f64) -> Self {
+        self.noise_sigma = sigma;
+        self
+    }
 }
 
 #[cfg(test)]

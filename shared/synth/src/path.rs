@@ -12,40 +12,10 @@
 //! `path.pose_at(t) * mount` (paper Eq. 1).
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use serde::{Deserialize, Serialize};
 
+pub use crate::config::RasterParams;
 use crate::error::{SynthError, check_range};
 use crate::scene::PartGeometry;
-
-/// Parameters of a raster path. Validated by [`RasterPath::over_top`].
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RasterParams {
-    /// Distance between passes, mm, in [0.2, 100]. Default: the part's track pitch (the
-    /// robot prints and scans one track per pass).
-    pub pitch: Option<f64>,
-    /// TCP speed along a pass, mm/s, in [1, 500] (the paper prints at 20–30). Default 25.
-    pub speed: f64,
-    /// Height of the TCP above the nominal top, mm, in [0, 500]. Default 10.
-    pub standoff: f64,
-    /// Travel past the top at each end of a pass, mm, in [0, 500]. Default 40.
-    pub overrun: f64,
-    /// Rotation of the tool about its axis from the track direction, degrees, in
-    /// [-360, 360]. Default 0.
-    pub tool_yaw_deg: f64,
-}
-
-impl Default for RasterParams {
-    fn default() -> Self {
-        Self {
-            pitch: None,
-            speed: 25.0,
-            standoff: 10.0,
-            overrun: 40.0,
-            tool_yaw_deg: 0.0,
-        }
-    }
-}
 
 /// A TCP pose at a time.
 #[derive(Clone, Copy, Debug, PartialEq)]

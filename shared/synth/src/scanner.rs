@@ -39,8 +39,8 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::Rng;
 use rand_distr::StandardNormal;
-use serde::{Deserialize, Serialize};
 
+pub use crate::config::LineScannerParams;
 use crate::config::MIXED_PIXEL_STEP;
 use crate::error::{SynthError, check_range};
 use crate::footprint::slab;
@@ -56,55 +56,7 @@ const CONTRACTION_LIMIT: f64 = 0.9;
 /// Largest move of a marching sample, mm.
 const MARCH_STEP: f64 = 0.01;
 
-/// Parameters of a laser line profiler; the defaults are a scanCONTROL 2950-50 (see the
-/// module docs). Validate with [`LineScannerParams::check`].
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct LineScannerParams {
-    /// Points per profile: 160 to 1280 in steps of 160. Default 1280.
-    pub points: u32,
-    /// Start of the measuring range, mm from the sensor, > 0. Default 70.
-    pub z_near: f64,
-    /// End of the measuring range, mm, > `z_near`. Default 120.
-    pub z_far: f64,
-    /// Line width at `z_near`, mm, > 0. Default 42.
-    pub width_near: f64,
-    /// Line width at `z_far`, mm, > `width_near`. Default 58.
-    pub width_far: f64,
-    /// Offset of the camera from the laser plane along sensor y, mm, |b| in [5, 500] (the
-    /// sign picks the side). Default 40.
-    pub camera_baseline: f64,
-    /// Standard deviation of the depth noise, mm, in [0, 1]. Default 0.01.
-    pub noise_sigma: f64,
-}
-
-impl Default for LineScannerParams {
-    fn default() -> Self {
-        Self {
-            points: 1280,
-            z_near: 70.0,
-            z_far: 120.0,
-            width_near: 42.0,
-            width_far: 58.0,
-            camera_baseline: 40.0,
-            noise_sigma: 0.01,
-        }
-    }
-}
-
 impl LineScannerParams {
-    /// Sets the points per profile.
-    pub fn points(mut self, points: u32) -> Self {
-        self.points = points;
-        self
-    }
-
-    /// Sets the depth noise.
-    pub fn noise_sigma(mut self, sigma: f64) -> Self {
-        self.noise_sigma = sigma;
-        self
-    }
-
     /// Checks every parameter and builds the scanner.
     pub fn check(&self) -> Result<LineScanner, SynthError> {
         if !(160..=1280).contains(&self.points) || !self.points.is_multiple_of(160) {
