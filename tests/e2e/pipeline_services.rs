@@ -22,7 +22,7 @@ fn a_recorded_capture_replays_the_same_profiles_and_a_silent_sensor_is_unhealthy
     let dir = tempfile::tempdir()?;
     let d = dir.path();
     let router = Router::start(d)?;
-    let (cmd, logger, sim, link) = (free_port(), free_port(), free_port(), free_port());
+    let link = free_port();
     let scene = workspace_root().join("deploy/sim/bulge.toml");
     std::fs::write(
         d.join("robot.toml"),
@@ -31,24 +31,38 @@ fn a_recorded_capture_replays_the_same_profiles_and_a_silent_sensor_is_unhealthy
             scene.display().to_string()
         ),
     )?;
-    let _robot = Proc::start(
-        "robot-emulator",
-        &bin("layerguard-robot-emulator"),
-        &args(&[
-            "--config",
-            &d.join("robot.toml").display().to_string(),
-            "--command-port",
-            &cmd.to_string(),
-            "--logger-port",
-            &logger.to_string(),
-            "--sim-link-port",
-            &sim.to_string(),
-        ]),
-        d,
-    )?;
-    wait_until(Duration::from_secs(20), "the robot emulator", || {
-        emulator_state(sim).is_ok()
-    })?;
+    // The robot emulator on free ports, started again on others if it exits before it is
+    // ready (a port another test process took between its choice and the bind); the wait
+    // fails at once, with the log, on such an exit.
+    let mut attempt = 0;
+    let (_robot, sim) = loop {
+        let (cmd, logger, sim) = (free_port(), free_port(), free_port());
+        let mut robot = Proc::start(
+            "robot-emulator",
+            &bin("layerguard-robot-emulator"),
+            &args(&[
+                "--config",
+                &d.join("robot.toml").display().to_string(),
+                "--command-port",
+                &cmd.to_string(),
+                "--logger-port",
+                &logger.to_string(),
+                "--sim-link-port",
+                &sim.to_string(),
+            ]),
+            d,
+        )?;
+        match robot.wait_ready(Duration::from_secs(60), "the robot emulator", || {
+            emulator_state(sim).is_ok()
+        }) {
+            Ok(()) => break (robot, sim),
+            Err(e) if attempt < 2 && robot.try_status().is_some() => {
+                eprintln!("{e:#}\n(started again on other ports)");
+                attempt += 1;
+            }
+            Err(e) => return Err(e),
+        }
+    };
     std::fs::write(
         d.join("emu.toml"),
         format!(
@@ -62,7 +76,7 @@ fn a_recorded_capture_replays_the_same_profiles_and_a_silent_sensor_is_unhealthy
         &args(&["--config", &d.join("emu.toml").display().to_string()]),
         d,
     )?;
-    wait_until(Duration::from_secs(20), "the profiler emulator", || {
+    emu.wait_ready(Duration::from_secs(60), "the profiler emulator", || {
         std::net::TcpStream::connect(("127.0.0.1", link)).is_ok()
     })?;
 

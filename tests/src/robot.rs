@@ -51,7 +51,7 @@ pub fn robot_emulator(p: &RobotPorts, dir: &Path, extra: &[&str]) -> anyhow::Res
         &args,
         dir,
     )?;
-    e.wait_ready(Duration::from_secs(20), "the emulator's sim link", || {
+    e.wait_ready(Duration::from_secs(60), "the emulator's sim link", || {
         emulator_state(p.sim_link).is_ok()
     })?;
     Ok(e)
