@@ -55,7 +55,7 @@ fn undecodable_input_is_counted_and_the_service_keeps_running() -> anyhow::Resul
     .map(|s| s.to_string())
     .collect();
     let mut svc = Proc::start("cleaning", &bin("layerguard-cleaning"), &args, dir.path())?;
-    wait_until(Duration::from_secs(20), "the metrics endpoint", || {
+    svc.wait_ready(Duration::from_secs(20), "the metrics endpoint", || {
         http_get(metrics_port, "/metrics").is_ok()
     })?;
 
