@@ -31,13 +31,11 @@ pub const POINT_BYTES: usize = RECORD_BYTES * REFLECTIONS;
 pub const TRAILER_BYTES: usize = 16;
 /// Most points per profile of a scanCONTROL 29xx.
 pub const MAX_POINTS: u16 = 1280;
-/// Points per profile come in steps of this many (SDK `check_resolution` for the 29xx).
-pub const POINT_STEP: u16 = 160;
 
 /// A buffer layout that the SDK would refuse to convert.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum LayoutError {
-    #[error("{0} points per profile: a scanCONTROL 29xx takes 160 to 1280 in steps of 160")]
+    #[error("{0} points per profile: a scanCONTROL 29xx measures 160, 320, 640 or 1280")]
     Points(u16),
     #[error("partial profile {0:?}: {1}")]
     Partial(PartialProfile, &'static str),
@@ -299,9 +297,14 @@ impl BufferLayout {
     }
 }
 
-/// Checks points per profile as the SDK's `check_resolution` does for the 29xx.
+/// The points per profile a scanCONTROL 29xx measures: its four resolutions (transmission
+/// modes 2 to 5; the SDK's `set_resolution` refuses any other with
+/// `NOT_SUPPORTED_RESOLUTION`, and `get_resolutions` lists these).
+pub const RESOLUTIONS: [u16; 4] = [1280, 640, 320, 160];
+
+/// Checks points per profile against the sensor's four resolutions ([`RESOLUTIONS`]).
 pub fn check_points(points: u16) -> Result<(), LayoutError> {
-    if (POINT_STEP..=MAX_POINTS).contains(&points) && points.is_multiple_of(POINT_STEP) {
+    if RESOLUTIONS.contains(&points) {
         Ok(())
     } else {
         Err(LayoutError::Points(points))
@@ -330,11 +333,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn points_follow_the_sdk_resolution_rule() {
-        for p in (160..=1280).step_by(160) {
+    fn points_are_the_four_resolutions() {
+        for p in [160, 320, 640, 1280] {
             assert!(check_points(p).is_ok(), "{p}");
         }
-        for p in [0, 80, 159, 161, 1000, 1440, 2048] {
+        // 480 and 1120 pass the SDK's check_resolution but no transmission mode has them.
+        for p in [0, 80, 159, 161, 480, 960, 1000, 1120, 1440, 2048] {
             assert_eq!(check_points(p), Err(LayoutError::Points(p)));
         }
     }

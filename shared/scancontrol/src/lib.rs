@@ -88,10 +88,12 @@
 pub mod client;
 pub mod clock;
 pub mod codec;
+pub mod container;
 pub mod gaps;
 pub mod layout;
 pub mod protocol;
 pub mod recording;
+pub mod timing;
 pub mod trailer;
 
 pub use client::{ClientError, EmulatorClient, ReceivedProfile};
@@ -99,11 +101,13 @@ pub use clock::{ClockMapper, ClockParams, Stamp, ValidClockParams};
 pub use codec::{
     DecodeError, DecodedProfile, EncodeError, PointMm, RawRecord, decode, decode_into, encode_into,
 };
+pub use container::{ContainerError, ContainerLayout};
 pub use gaps::{CounterStep, GapCounter};
 pub use layout::{
     BufferLayout, LayoutError, PartialProfile, ProfileConfig, Reflection, SensorModel,
 };
 pub use recording::{Record, RecordingError, RecordingReader, RecordingWriter};
+pub use timing::{RateError, Timing};
 pub use trailer::{CycleTime, Trailer, TrailerError};
 
 /// Host wall-clock time, ns since the UNIX epoch (0 if the clock reads before 1970).

@@ -464,7 +464,8 @@ mod tests {
         for c in 0..10 {
             assert_eq!(ErrorCode::from_code(c).code(), c);
         }
-        assert!(check_points_per_profile(480).is_ok());
+        assert!(check_points_per_profile(640).is_ok());
+        assert!(check_points_per_profile(480).is_err());
         assert!(check_points_per_profile(500).is_err());
     }
 }
