@@ -34,6 +34,8 @@ pub struct EmulatorConfig {
     /// tool axis so the line lies across the track (`layerguard_synth::sensor_mount(30, 85)`).
     #[serde(with = "layerguard_geometry::pose::record")]
     pub mount: Isometry3<f64>,
+    /// The GigE Vision device (off by default: the TCP link only).
+    pub gige: crate::gige::GigeConfig,
 }
 
 impl Default for EmulatorConfig {
@@ -47,6 +49,7 @@ impl Default for EmulatorConfig {
                 Translation3::new(-30.0, 0.0, -85.0),
                 UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
             ),
+            gige: crate::gige::GigeConfig::default(),
         }
     }
 }
@@ -142,6 +145,7 @@ impl EmulatorConfig {
         in_range("sensor.exposure_us", s.exposure_us, 10.0, 10_000.0)?;
         in_range("sensor.latency_us", s.latency_us, 500.0, 100_000.0)?;
         in_range("sensor.clock_drift_ppm", s.clock_drift_ppm, -1000.0, 1000.0)?;
+        in_range("gige.retain_mb", self.gige.retain_mb, 1.0, 512.0)?;
         let r = &self.robot;
         in_range("robot.reconnect_ms", r.reconnect_ms as f64, 10.0, 60_000.0)?;
         in_range(

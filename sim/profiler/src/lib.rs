@@ -35,6 +35,7 @@
 //! 2000 × 1280 (see `examples/bench_stream.rs`).
 
 pub mod config;
+pub mod gige;
 pub mod pose_link;
 pub mod sensor;
 pub mod server;

@@ -35,7 +35,7 @@ use crate::sensor::{EmulatedSensor, SensorClock};
 use crate::{EmulatorConfig, EmulatorError};
 
 /// Batches of frames queued between the acquisition thread and the client's connection.
-const SINK_DEPTH: usize = 64;
+pub(crate) const SINK_DEPTH: usize = 64;
 /// Least time between two wakes of the acquisition thread: at high rates the profiles due
 /// within it leave together (eight per batch at 2000/s), which cuts the wake-ups and
 /// context switches to 250/s. Arrivals jitter by up to this much, as they do behind a
@@ -82,25 +82,28 @@ impl RunStats {
     }
 }
 
-struct Control {
-    layout: BufferLayout,
+/// The head's settings, as the link that holds it set them.
+pub(crate) struct Control {
+    pub(crate) layout: BufferLayout,
     latency_us: u32,
-    rate_hz: f64,
-    streaming: bool,
+    pub(crate) rate_hz: f64,
+    pub(crate) streaming: bool,
     /// Bumped by START and by a change of points: the schedule restarts.
-    generation: u64,
-    sink: Option<mpsc::Sender<Vec<u8>>>,
-    shutdown: bool,
+    pub(crate) generation: u64,
+    /// Where the acquired profiles go; `Some` while a link (TCP client or GigE Vision
+    /// stream) holds the head.
+    pub(crate) sink: Option<mpsc::Sender<Vec<u8>>>,
+    pub(crate) shutdown: bool,
 }
 
-struct Shared {
+pub(crate) struct Shared {
     control: Mutex<Control>,
-    wake: Condvar,
+    pub(crate) wake: Condvar,
     stats: RunStats,
 }
 
 impl Shared {
-    fn lock(&self) -> MutexGuard<'_, Control> {
+    pub(crate) fn lock(&self) -> MutexGuard<'_, Control> {
         self.control.lock().unwrap_or_else(|e| e.into_inner())
     }
 
@@ -204,6 +207,22 @@ impl Emulator {
                 self.model().name()
             );
         }
+        let gige = if self.config.gige.enabled {
+            let device =
+                crate::gige::Device::bind(&self.config.gige, self.model()).map_err(|e| {
+                    EmulatorError::Io(std::io::Error::new(
+                        e.kind(),
+                        format!("GigE Vision on {}:3956: {e}", self.config.gige.address),
+                    ))
+                })?;
+            Some(tokio::spawn(crate::gige::serve(
+                device,
+                shared.clone(),
+                stop_rx.clone(),
+            )))
+        } else {
+            None
+        };
 
         let mut clients = JoinSet::new();
         let mut report = tokio::time::interval(Duration::from_secs(10));
@@ -247,6 +266,9 @@ impl Emulator {
         }
         shared.wake.notify_all();
         while clients.join_next().await.is_some() {}
+        if let Some(g) = gige {
+            let _ = g.await;
+        }
         let _ = link.await;
         let joined = tokio::task::spawn_blocking(move || acquisition.join()).await;
         if !matches!(joined, Ok(Ok(()))) {
