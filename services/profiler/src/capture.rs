@@ -1,10 +1,11 @@
 //! The capture core: a raw buffer in, a stamped profile out. Decoding is the SDK's
-//! conversion (`layerguard_scancontrol::decode_into`); the stamp is the shutter time mapped
+//! conversion (`layerguard_scancontrol::decode_into` for a profile buffer, the container
+//! converter for a container row); the stamp is the shutter time mapped
 //! to the host clock (not the arrival time); the counter gives the lost profiles.
 
 use layerguard_scancontrol::{
-    BufferLayout, ClockMapper, CounterStep, DecodeError, GapCounter, PointMm, Reflection,
-    ValidClockParams, decode_into,
+    ClockMapper, CounterStep, DecodeError, GapCounter, PointMm, Reflection, Transmission,
+    ValidClockParams,
 };
 
 use crate::sensor::RawBuffer;
@@ -28,26 +29,26 @@ pub struct Captured {
 
 /// Decoder, clock mapping and gap counting of one sensor stream.
 pub struct Capture {
-    layout: BufferLayout,
+    transmission: Transmission,
     clock: ClockMapper,
     gaps: GapCounter,
     points: Vec<Option<PointMm>>,
 }
 
 impl Capture {
-    /// A capture of buffers in `layout`.
-    pub fn new(layout: BufferLayout, clock: ValidClockParams) -> Self {
+    /// A capture of profiles transmitted as `transmission`.
+    pub fn new(transmission: Transmission, clock: ValidClockParams) -> Self {
         Self {
-            layout,
+            transmission,
             clock: ClockMapper::new(clock),
             gaps: GapCounter::new(),
             points: Vec::new(),
         }
     }
 
-    /// The layout.
-    pub fn layout(&self) -> &BufferLayout {
-        &self.layout
+    /// How the profiles arrive.
+    pub fn transmission(&self) -> &Transmission {
+        &self.transmission
     }
 
     /// The running gap totals.
@@ -58,12 +59,9 @@ impl Capture {
     /// Decodes and stamps one buffer. A truncated or garbled buffer is an error and
     /// changes nothing (the caller drops it and counts it).
     pub fn process(&mut self, raw: &RawBuffer) -> Result<Captured, DecodeError> {
-        let trailer = decode_into(
-            &self.layout,
-            Reflection::FIRST,
-            &raw.bytes,
-            &mut self.points,
-        )?;
+        let trailer =
+            self.transmission
+                .decode_into(Reflection::FIRST, &raw.bytes, &mut self.points)?;
         let stamp = self.clock.map(&trailer, raw.arrival_ns);
         let step = self.gaps.observe(trailer.profile_counter());
         let xz = self
@@ -87,7 +85,7 @@ impl Capture {
 mod tests {
     use super::*;
     use layerguard_scancontrol::{
-        ClockParams, CycleTime, RawRecord, SensorModel, Trailer, encode_into,
+        BufferLayout, ClockParams, CycleTime, RawRecord, SensorModel, Trailer, encode_into,
     };
 
     fn buffer(layout: &BufferLayout, counter: u32, t_ns: u64) -> Vec<u8> {
@@ -111,7 +109,10 @@ mod tests {
     #[test]
     fn decodes_stamps_and_counts_gaps() {
         let layout = BufferLayout::layerguard(SensorModel::Sc29xx50, 160).expect("layout");
-        let mut c = Capture::new(layout, ClockParams::default().check().expect("clock"));
+        let mut c = Capture::new(
+            Transmission::Profile(layout),
+            ClockParams::default().check().expect("clock"),
+        );
         let host0 = 1_765_000_000_000_000_000u64;
         let a = c
             .process(&RawBuffer {
@@ -139,7 +140,10 @@ mod tests {
     #[test]
     fn a_truncated_buffer_is_an_error_and_changes_nothing() {
         let layout = BufferLayout::layerguard(SensorModel::Sc29xx50, 160).expect("layout");
-        let mut c = Capture::new(layout, ClockParams::default().check().expect("clock"));
+        let mut c = Capture::new(
+            Transmission::Profile(layout),
+            ClockParams::default().check().expect("clock"),
+        );
         let mut bytes = buffer(&layout, 1, 0);
         bytes.truncate(bytes.len() - 5);
         assert!(

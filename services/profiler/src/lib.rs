@@ -1,5 +1,6 @@
 //! layerguard-profiler: the paper's sensor-capturing node as a service. It drives the laser
-//! line profiler (here its emulator, or a recording), sets points per profile and rate,
+//! line profiler (a scanCONTROL over GigE Vision, real or emulated; the emulator's own TCP
+//! link; or a recording), sets points per profile and rate,
 //! stamps each profile with its acquisition time (the shutter time of the profile's
 //! trailer mapped to the host clock, not its arrival time), counts the profiles lost from
 //! the sensor's profile counter, and publishes `profiler/profile`: the valid points
@@ -7,6 +8,7 @@
 //!
 //! Layout:
 //! - [`sensor`]: the [`sensor::Sensor`] trait and its drivers (emulator stream, replay).
+//! - [`gige`]: the GigE Vision driver (aravis), the scanCONTROL SDK's configure sequence.
 //! - [`capture`]: the synchronous core: decode, stamp, count gaps.
 //! - [`run`]: the service. A truncated or garbled buffer is dropped and counted
 //!   (`buffers_dropped_total`); no buffer for `silent_after_ms` turns `/health` unhealthy;
@@ -14,6 +16,7 @@
 //!   that the replay driver plays back.
 
 pub mod capture;
+pub mod gige;
 pub mod sensor;
 
 use std::path::PathBuf;
@@ -22,7 +25,7 @@ use std::time::Duration;
 use anyhow::Context;
 use layerguard_runtime::net::Flow;
 use layerguard_runtime::{HasRuntime, Outbox, RuntimeConfig, Service};
-use layerguard_scancontrol::{ClockParams, CounterStep, RecordingWriter};
+use layerguard_scancontrol::{ClockParams, CounterStep, RecordingWriter, Transmission};
 use layerguard_wire::msg::Profile;
 use layerguard_wire::{now_ns, points};
 use serde::Deserialize;
@@ -37,7 +40,10 @@ pub const NAME: &str = "profiler";
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Source {
-    /// The profiler emulator's TCP stream.
+    /// A scanCONTROL over GigE Vision (the real sensor, or the emulator's GigE Vision
+    /// device), through aravis.
+    Gige,
+    /// The profiler emulator's own TCP link.
     Emulator,
     /// A recording.
     Replay,
@@ -49,12 +55,40 @@ pub enum Source {
 pub struct SensorConfig {
     /// Source (default `emulator`).
     pub source: Source,
-    /// The emulator's link (default `127.0.0.1:7401`).
+    /// `gige`: the sensor's IP address or aravis device id; `emulator`: the emulator's
+    /// link, host:port (default `127.0.0.1:7401`).
     pub address: String,
-    /// Points per profile, 160..=1280 in steps of 160 (default 1280).
+    /// Points per profile: 160, 320, 640 or 1280 (default 1280).
     pub points: u16,
-    /// Profiles per second, up to 2000 (default 300: the 2950-50's full field).
+    /// Profiles per second (default 192: the 2950-50's specified range, field 2, at its
+    /// full rate). Over GigE Vision the sensor runs the nearest rate its 10 µs shutter
+    /// and idle steps allow, at most the measuring field's (see `measuring_field`).
     pub rate_hz: f64,
+    /// `gige`: the measuring field, 0..=127 (default 2, which covers the 2950-50's
+    /// specified range: 192 Hz at most; field 0, the factory default, 144 Hz; 2000 Hz
+    /// needs fields 122..=127 and container transmission).
+    pub measuring_field: u8,
+    /// `gige`: `partial` (bytes 0..8 of every point, the default), `profile` (all 64),
+    /// or `container` (Z and X rows, many profiles per frame; needed above 1 kHz).
+    pub transmission: gige::TransmissionMode,
+    /// `gige`, container transmission: profiles per frame (default 16).
+    pub container_profiles: u16,
+    /// `gige`: shutter (exposure) time, µs, in 10 µs steps (default 100, the factory
+    /// default); idle time is what the rate leaves.
+    pub shutter_us: u32,
+    /// `gige`: data bytes per GVSP packet (default 1024, the SDK's; 36 bytes of headers
+    /// come on top).
+    pub packet_bytes: u32,
+    /// `gige`: heartbeat timeout written to the device, ms (default 3000, what the SDK
+    /// writes for its "1000 ms").
+    pub heartbeat_ms: u32,
+    /// `gige`: ask for lost packets again (default true; the SDK turns it off).
+    pub packet_resend: bool,
+    /// `gige`: from shutter close to the buffer leaving the sensor, µs (default 6000).
+    /// The device does not report it: measure it for a real sensor (a profile's trailer
+    /// time against its arrival with the host clock synchronised); 6000 is the
+    /// emulator's default.
+    pub latency_us: u32,
     /// First reconnection delay, ms (default 100); doubles up to `reconnect_max_ms`.
     pub reconnect_initial_ms: u64,
     /// Longest reconnection delay, ms (default 5000).
@@ -69,7 +103,15 @@ impl Default for SensorConfig {
             source: Source::Emulator,
             address: "127.0.0.1:7401".into(),
             points: 1280,
-            rate_hz: 300.0,
+            rate_hz: 192.0,
+            measuring_field: 2,
+            transmission: gige::TransmissionMode::Partial,
+            container_profiles: 16,
+            shutter_us: 100,
+            packet_bytes: 1024,
+            heartbeat_ms: 3000,
+            packet_resend: true,
+            latency_us: 6000,
             reconnect_initial_ms: 100,
             reconnect_max_ms: 5000,
             silent_after_ms: 500,
@@ -115,6 +157,57 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
     layerguard_scancontrol::protocol::check_rate(s.rate_hz)
         .map_err(|e| anyhow::anyhow!("sensor.rate_hz: {e}"))?;
     match s.source {
+        Source::Gige => {
+            let container = s.transmission == gige::TransmissionMode::Container;
+            let timing = layerguard_scancontrol::timing::timing_for(
+                s.rate_hz,
+                s.measuring_field,
+                s.shutter_us,
+                container,
+            )
+            .map_err(|e| anyhow::anyhow!("sensor.rate_hz: {e}"))?;
+            if (timing.rate_hz() - s.rate_hz).abs() > 1e-6 * s.rate_hz {
+                tracing::info!(
+                    "sensor.rate_hz = {}: the sensor runs {:.3} profiles/s (shutter {} us + idle {} us).",
+                    s.rate_hz,
+                    timing.rate_hz(),
+                    timing.shutter * 10,
+                    timing.idle * 10
+                );
+            }
+            anyhow::ensure!(
+                !container || (1..=4096).contains(&s.container_profiles),
+                "sensor.container_profiles = {} must be in 1..=4096",
+                s.container_profiles
+            );
+            anyhow::ensure!(
+                (64..=8192).contains(&s.packet_bytes) && s.packet_bytes.is_multiple_of(4),
+                "sensor.packet_bytes = {} must be a multiple of 4 in 64..=8192",
+                s.packet_bytes
+            );
+            anyhow::ensure!(
+                (500..=600_000).contains(&s.heartbeat_ms),
+                "sensor.heartbeat_ms = {} must be in 500..=600000",
+                s.heartbeat_ms
+            );
+            let sensor = gige::GigeSensor::start(gige::GigeSettings {
+                address: s.address.clone(),
+                points: s.points,
+                mode: s.transmission,
+                container_profiles: s.container_profiles,
+                field: s.measuring_field,
+                timing,
+                packet_bytes: s.packet_bytes,
+                heartbeat_ms: s.heartbeat_ms,
+                packet_resend: s.packet_resend,
+                latency: Duration::from_micros(u64::from(s.latency_us)),
+                backoff: (
+                    Duration::from_millis(s.reconnect_initial_ms),
+                    Duration::from_millis(s.reconnect_max_ms),
+                ),
+            })?;
+            capture(svc, &cfg, sensor).await
+        }
         Source::Emulator => {
             let sensor = EmulatorSensor::new(
                 s.address.clone(),
@@ -180,8 +273,16 @@ async fn capture<S: Sensor + 'static>(
         "Points per profile the sensor is set to.",
     )?;
     let connected = m.gauge("sensor_connected", "1 while the sensor streams.")?;
-    for r in ["garbled", "no_layout"] {
+    for r in ["garbled", "no_layout", "incomplete"] {
         dropped.with_label_values(&[r]);
+    }
+    let gvsp = m.counter_vec(
+        "gvsp_packets_total",
+        "GigE Vision stream packets: asked for again (resend_requested), received again (resent), given up (missing).",
+        &["kind"],
+    )?;
+    for k in ["resend_requested", "resent", "missing"] {
+        gvsp.with_label_values(&[k]);
     }
     let mut out =
         Outbox::<Profile>::declare(&svc.session, svc.cell.profile(), Flow::Data, m, "profile")
@@ -224,13 +325,16 @@ async fn capture<S: Sensor + 'static>(
                 SensorEvent::Configured(st) => {
                     links.inc();
                     rate.set(st.rate_hz);
-                    points_cfg.set(i64::from(st.layout.points()));
+                    points_cfg.set(i64::from(st.transmission.points()));
                     connected.set(1);
-                    tracing::info!("Sensor streaming {} points per profile at {} profiles/s.", st.layout.points(), st.rate_hz);
-                    cap = Some(Capture::new(st.layout, clock.sensor_latency(st.latency).check()?));
+                    tracing::info!("Sensor streaming {} points per profile at {} profiles/s.", st.transmission.points(), st.rate_hz);
+                    cap = Some(Capture::new(st.transmission, clock.sensor_latency(st.latency).check()?));
                     if let Some(path) = &cfg.record {
+                        let Transmission::Profile(layout) = st.transmission else {
+                            anyhow::bail!("record = {}: recordings hold profile buffers; set sensor.transmission to \"partial\" or \"profile\"", path.display());
+                        };
                         let f = std::fs::File::create(path).with_context(|| format!("cannot create the recording {}", path.display()))?;
-                        recorder = Some(RecordingWriter::with_latency(std::io::BufWriter::new(f), st.layout, st.latency)?);
+                        recorder = Some(RecordingWriter::with_latency(std::io::BufWriter::new(f), layout, st.latency)?);
                         tracing::info!("Recording every buffer to {}.", path.display());
                     }
                 }
@@ -238,6 +342,12 @@ async fn capture<S: Sensor + 'static>(
                     connected.set(0);
                     svc.health.set_problem(format!("sensor link down: {why}"));
                     tracing::warn!("Sensor link down: {why}.");
+                }
+                SensorEvent::Transport(t) => {
+                    gvsp.with_label_values(&["resend_requested"]).inc_by(t.resend_requests);
+                    gvsp.with_label_values(&["resent"]).inc_by(t.resent_packets);
+                    gvsp.with_label_values(&["missing"]).inc_by(t.missing_packets);
+                    dropped.with_label_values(&["incomplete"]).inc_by(t.incomplete_frames);
                 }
                 SensorEvent::End => {
                     tracing::info!("The recording ended after {} profiles.", profiles.get());
@@ -272,7 +382,7 @@ async fn capture<S: Sensor + 'static>(
                     let msg = Profile {
                         header: out.header(p.acquisition_ns),
                         counter: p.counter,
-                        points_per_profile: c.layout().points(),
+                        points_per_profile: c.transmission().points(),
                         xz: points::pack_xz(&p.xz),
                     };
                     out.put(&msg).await?;

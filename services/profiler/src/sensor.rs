@@ -1,7 +1,8 @@
-//! The sensor behind a small trait, [`Sensor`], with two drivers: the profiler emulator's
-//! stream ([`EmulatorSensor`]: the scanCONTROL buffer layout over the emulator's TCP link,
-//! reconnecting with backoff) and the replay of a recording ([`ReplaySensor`], at real time
-//! or faster). A GigE Vision driver for the real sensor would be a third implementation.
+//! The sensor behind a small trait, [`Sensor`], with three drivers: the real sensor over
+//! GigE Vision ([`crate::gige::GigeSensor`], through aravis), the profiler emulator's
+//! TCP link ([`EmulatorSensor`]: the scanCONTROL buffer layout in the emulator's own
+//! framing, reconnecting with backoff) and the replay of a recording ([`ReplaySensor`], at
+//! real time or faster).
 
 use std::fs::File;
 use std::future::Future;
@@ -9,7 +10,7 @@ use std::io::BufReader;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use layerguard_scancontrol::{BufferLayout, EmulatorClient, RecordingReader};
+use layerguard_scancontrol::{EmulatorClient, RecordingReader, Transmission};
 
 /// One raw profile buffer as the sensor sent it.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -23,8 +24,9 @@ pub struct RawBuffer {
 /// What the sensor is set to.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorStatus {
-    /// Buffer layout (model, points per profile, profile configuration).
-    pub layout: BufferLayout,
+    /// How its profiles arrive (model, points per profile, profile configuration or
+    /// container rows); a [`RawBuffer`] holds one profile.
+    pub transmission: Transmission,
     /// Profiles per second.
     pub rate_hz: f64,
     /// Shutter close to the buffer leaving the sensor.
@@ -42,6 +44,8 @@ pub enum SensorEvent {
     Lost(String),
     /// A replay reached its end.
     End,
+    /// What a GigE Vision stream recovered and lost since its last report.
+    Transport(crate::gige::TransportCounts),
 }
 
 /// A profile source.
@@ -108,7 +112,7 @@ impl Sensor for EmulatorSensor {
                 self.client = Some(c);
                 self.delay = self.backoff.0;
                 SensorEvent::Configured(SensorStatus {
-                    layout: s.layout,
+                    transmission: Transmission::Profile(s.layout),
                     rate_hz: s.rate_hz,
                     latency: Duration::from_micros(u64::from(s.latency_us)),
                 })
@@ -156,7 +160,7 @@ impl Sensor for ReplaySensor {
         if !self.announced {
             self.announced = true;
             return SensorEvent::Configured(SensorStatus {
-                layout: *self.reader.layout(),
+                transmission: Transmission::Profile(*self.reader.layout()),
                 rate_hz: self.rate_hz,
                 latency: self.reader.latency(),
             });

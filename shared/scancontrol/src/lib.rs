@@ -95,6 +95,7 @@ pub mod protocol;
 pub mod recording;
 pub mod timing;
 pub mod trailer;
+pub mod transmission;
 
 pub use client::{ClientError, EmulatorClient, ReceivedProfile};
 pub use clock::{ClockMapper, ClockParams, Stamp, ValidClockParams};
@@ -109,6 +110,7 @@ pub use layout::{
 pub use recording::{Record, RecordingError, RecordingReader, RecordingWriter};
 pub use timing::{RateError, Timing};
 pub use trailer::{CycleTime, Trailer, TrailerError};
+pub use transmission::Transmission;
 
 /// Host wall-clock time, ns since the UNIX epoch (0 if the clock reads before 1970).
 pub fn host_now_ns() -> u64 {
