@@ -74,7 +74,8 @@ services:
     <<: *layerguard
     command: [layerguard-profiler-emulator, --config, deploy/demo/profiler-emulator.toml,
               --scene, "${LAYERGUARD_SCENE:-deploy/sim/clean.toml}",
-              --listen, "0.0.0.0:7401", --robot, "robot-emulator:5999"]
+              --listen, "0.0.0.0:7401", --robot, "robot-emulator:5999",
+              --gige, profiler-emulator]
     networks: [edge]
     depends_on:
       robot-emulator: {condition: service_healthy}

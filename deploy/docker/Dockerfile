@@ -21,10 +21,11 @@ ARG RUST_IMAGE=rust:1.95-bookworm
 
 FROM ${RUNTIME_BASE} AS runtime
 # The offline base has these already (debootstrap --include); the online one installs them.
-# curl answers the health checks; ca-certificates for TLS endpoints.
-RUN if ! command -v curl >/dev/null; then \
+# curl answers the health checks; ca-certificates for TLS endpoints; libaravis-0.8 is the
+# profiler's GigE Vision stack.
+RUN if ! command -v curl >/dev/null || ! ldconfig -p | grep -q libaravis-0.8; then \
         apt-get update \
-        && apt-get install -y --no-install-recommends ca-certificates curl \
+        && apt-get install -y --no-install-recommends ca-certificates curl libaravis-0.8-0 \
         && rm -rf /var/lib/apt/lists/*; \
     fi \
     && useradd --system --user-group --uid 10001 --home-dir /var/lib/layerguard \
@@ -69,6 +70,9 @@ CMD ["--config.file=/etc/alertmanager/alertmanager.yml", "--storage.path=/alertm
 
 # Online: build the workspace.
 FROM ${RUST_IMAGE} AS builder
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends libaravis-dev libusb-1.0-0-dev \
+    && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
 RUN cargo build --release --locked --workspace --bins \

@@ -22,10 +22,11 @@ bin_dir=$(cd "${LAYERGUARD_BIN_DIR:-$root/target/debug}" && pwd)
 work=${LAYERGUARD_OFFLINE_DIR:-$root/target/offline}
 mirror=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
 suite=bookworm
-# What the images need at run time beyond minbase: curl for the health checks, wget for
+# What the images need at run time beyond minbase: curl for the health checks, libaravis
+# (the profiler's GigE Vision driver), wget for
 # Prometheus's and Alertmanager's (their official images have only busybox wget),
 # prometheus and prometheus-alertmanager for their images.
-packages=ca-certificates,curl,wget,prometheus,prometheus-alertmanager
+packages=ca-certificates,curl,wget,libaravis-0.8-0,prometheus,prometheus-alertmanager
 base=layerguard-base:bookworm
 app=${LAYERGUARD_IMAGE:-layerguard:offline}
 prom=${LAYERGUARD_PROMETHEUS_IMAGE:-layerguard-prometheus:offline}

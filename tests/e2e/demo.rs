@@ -105,6 +105,8 @@ fn demo_slowed(scene: &str, slow: Option<&str>) -> anyhow::Result<(Value, String
             [7447u16, 5000, 5001, 5002, 5999, 7401, 9101, 9106]
                 .iter()
                 .all(|p| std::net::TcpStream::connect(("127.0.0.1", *p)).is_err())
+                // The emulated sensor's GVCP port too.
+                && std::net::UdpSocket::bind(("127.0.0.1", 3956)).is_ok()
         },
     )?;
     let planner = std::fs::read_to_string(out.join("logs/planner.log")).unwrap_or_default();

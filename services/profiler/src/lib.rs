@@ -409,6 +409,6 @@ mod config_file_tests {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../deploy/config/profiler.toml");
         let cfg: Config = layerguard_runtime::load_toml(Some(&path)).expect("deploy config parses");
-        assert_eq!(cfg.sensor.source, Source::Emulator);
+        assert_eq!(cfg.sensor.source, Source::Gige);
     }
 }

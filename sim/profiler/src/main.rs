@@ -25,6 +25,10 @@ struct Args {
     /// Robot emulator sim link address, instead of the config's `robot.addr`.
     #[arg(long)]
     robot: Option<String>,
+    /// Serve GigE Vision on this address (an IPv4 address, or a host name such as a compose
+    /// service's own, resolved once at start), instead of the config's `[gige]`.
+    #[arg(long)]
+    gige: Option<String>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -57,6 +61,10 @@ fn main() -> anyhow::Result<()> {
     if let Some(robot) = args.robot {
         config.robot.addr = robot;
     }
+    if let Some(host) = &args.gige {
+        config.gige.enabled = true;
+        config.gige.address = resolve_ipv4(host)?;
+    }
     let scene = SceneConfig::load(&config.scene)
         .with_context(|| format!("loading the scene {}", config.scene.display()))?;
     let listen = config.listen;
@@ -81,6 +89,22 @@ fn main() -> anyhow::Result<()> {
         "Stopped: {acquired} profiles acquired, {sent} sent, {dropped} dropped, {stale} skipped without a pose, {late} skipped behind schedule."
     );
     Ok(())
+}
+
+/// The IPv4 address of `host` (an address, or a name to look up).
+fn resolve_ipv4(host: &str) -> anyhow::Result<std::net::Ipv4Addr> {
+    use std::net::ToSocketAddrs;
+    if let Ok(ip) = host.parse() {
+        return Ok(ip);
+    }
+    (host, 0)
+        .to_socket_addrs()
+        .with_context(|| format!("--gige {host}: cannot resolve it"))?
+        .find_map(|a| match a.ip() {
+            std::net::IpAddr::V4(ip) => Some(ip),
+            std::net::IpAddr::V6(_) => None,
+        })
+        .with_context(|| format!("--gige {host}: no IPv4 address"))
 }
 
 /// Completes on SIGTERM (containers) or Ctrl-C.
