@@ -399,6 +399,56 @@ mod tests {
     }
 
     #[test]
+    fn the_trailing_points_lost_are_those_libmescan_and_sam_xl_lose() {
+        // A partial profile from byte 0 of `w` bytes per point: libmescan's
+        // `convert_part_profile_2_values` converts the points that start before the last 16
+        // bytes (`for (i = 0; i < N*W - 16; i += W)`); sam-xl's driver marks the last
+        // `(16 + W - 1) / W` invalid; decoding drops the points whose X or Z bytes (4..8)
+        // the trailer overwrote. At sam-xl's 8 bytes and at 16 the three agree. At other
+        // widths sam-xl drops more than it must (12, 24, 32), and libmescan converts a
+        // point the trailer overwrote (20): decoding keeps the intact ones only.
+        let n = 640usize;
+        for w in [8u16, 12, 16, 20, 24, 32] {
+            let l = BufferLayout::new(
+                SensorModel::Sc29xx50,
+                n as u16,
+                ProfileConfig::Partial(PartialProfile {
+                    start_point: 0,
+                    start_point_data: 0,
+                    point_count: n as u16,
+                    point_data_width: w,
+                }),
+            )
+            .unwrap();
+            let records: Vec<RawRecord> = (0..n)
+                .map(|i| RawRecord::from_mm(&l, -10.0 + 0.03 * i as f64, 95.0).unwrap())
+                .collect();
+            let mut buf = Vec::new();
+            encode_into(&l, &records, &Trailer::default(), &mut buf).unwrap();
+            let kept = decode(&l, Reflection::FIRST, &buf)
+                .unwrap()
+                .points
+                .iter()
+                .filter(|p| p.is_some())
+                .count();
+            let w = usize::from(w);
+            let trailer_at = n * w - TRAILER_BYTES;
+            let intact = (0..n).filter(|k| k * w + 8 <= trailer_at).count();
+            let libmescan = (0..n).filter(|k| k * w < trailer_at).count();
+            let sam_xl = n - (TRAILER_BYTES + w - 1) / w;
+            assert_eq!(kept, intact, "width {w}");
+            if w == 8 || w == 16 {
+                assert_eq!((kept, kept), (libmescan, sam_xl), "width {w}");
+                assert_eq!(n - kept, 16 / w);
+            } else if w == 20 {
+                assert_eq!(libmescan, kept + 1);
+            } else {
+                assert!(sam_xl < kept && kept == libmescan, "width {w}");
+            }
+        }
+    }
+
+    #[test]
     fn truncated_and_garbled_buffers_are_typed_errors() {
         let l = lg(160);
         let b = hand_built();
@@ -413,23 +463,21 @@ mod tests {
             decode(&l, Reflection::FIRST, &[]),
             Err(DecodeError::Length { .. })
         ));
-        let mut g = b.clone();
-        g[8 * 17] |= 0x80;
+        let mut garbled = b.clone();
+        garbled[8 * 17] |= 0x80;
         assert_eq!(
-            decode(&l, Reflection::FIRST, &g),
+            decode(&l, Reflection::FIRST, &garbled),
             Err(DecodeError::FormatBits {
                 point: 17,
                 bits: 0b10
             })
         );
+        // Cycle fields out of the sensor's range are read, as the SDK reads them.
         let mut g = b.clone();
         let n = g.len();
-        g[n - 10] = 0xFF; // shutter-open cycle offset / cycle count garbage
+        g[n - 10] = 0xFF;
         g[n - 11] = 0xFF;
-        assert!(matches!(
-            decode(&l, Reflection::FIRST, &g),
-            Err(DecodeError::Trailer(_))
-        ));
+        assert!(decode(&l, Reflection::FIRST, &g).is_ok());
         assert!(matches!(
             decode(&l, Reflection::new(2).unwrap(), &b),
             Err(DecodeError::Layout(LayoutError::ReflectionNotTransmitted(
@@ -440,7 +488,7 @@ mod tests {
             x_mm: 1.0,
             z_mm: 1.0,
         })];
-        assert!(decode_into(&l, Reflection::FIRST, &g, &mut points).is_err());
+        assert!(decode_into(&l, Reflection::FIRST, &garbled, &mut points).is_err());
         assert!(points.is_empty(), "no stale points after an error");
     }
 

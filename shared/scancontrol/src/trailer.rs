@@ -27,7 +27,7 @@ use thiserror::Error;
 
 use crate::layout::TRAILER_BYTES;
 
-/// A trailer no sensor can have produced.
+/// A trailer that cannot be read, or a timestamp that cannot be built.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum TrailerError {
     #[error("trailer needs {TRAILER_BYTES} bytes, got {0}")]
@@ -86,14 +86,18 @@ impl CycleTime {
         })
     }
 
-    fn from_word(word: u32, which: &'static str) -> Result<Self, TrailerError> {
+    /// The fields of a timestamp word, as the SDK reads them: no range check. A sensor
+    /// keeps the cycle count below 8000 and the offset below 3072, but libmescan's
+    /// `timestamp_2_time_and_count` takes any value and adds it up
+    /// (`s + c / 8000 + o / 24 576 000`), and so does this reader: a buffer the SDK
+    /// converts is never dropped here for its timestamp.
+    fn from_word(word: u32) -> Self {
         // The masks bound each field to its bit width, so the narrowing casts are exact.
-        CycleTime::checked(
-            (word >> 25) as u8,
-            ((word >> 12) & 0x1FFF) as u16,
-            (word & 0xFFF) as u16,
-            which,
-        )
+        CycleTime {
+            seconds: (word >> 25) as u8,
+            cycles: ((word >> 12) & 0x1FFF) as u16,
+            offset: (word & 0xFFF) as u16,
+        }
     }
 
     fn to_word(self) -> u32 {
@@ -175,10 +179,10 @@ impl Trailer {
         Ok(Trailer {
             status_byte: b[0],
             profile_counter: word(0) & (COUNTER_MODULUS - 1),
-            shutter_open: CycleTime::from_word(word(4), "shutter-open")?,
+            shutter_open: CycleTime::from_word(word(4)),
             encoder_or_inputs: u16::from_be_bytes([b[8], b[9]]),
             cmm: u16::from_be_bytes([b[10], b[11]]),
-            shutter_close: CycleTime::from_word(word(12), "shutter-close")?,
+            shutter_close: CycleTime::from_word(word(12)),
         })
     }
 
@@ -268,20 +272,23 @@ mod tests {
     }
 
     #[test]
-    fn impossible_timestamps_are_typed_errors() {
+    fn out_of_range_cycle_fields_are_added_up_as_the_sdk_does() {
+        // Cycle count 8000 and offset 3072: no sensor writes them, the SDK converts them.
         let mut b = [0u8; 16];
-        b[4..8].copy_from_slice(&(8000u32 << 12).to_be_bytes());
-        assert!(matches!(
-            Trailer::from_bytes(&b),
-            Err(TrailerError::CycleCount { cycles: 8000, .. })
-        ));
-        let mut b = [0u8; 16];
-        b[12..16].copy_from_slice(&3072u32.to_be_bytes());
-        assert!(matches!(
-            Trailer::from_bytes(&b),
-            Err(TrailerError::CycleOffset { offset: 3072, .. })
-        ));
+        b[4..8].copy_from_slice(&((3u32 << 25) | (8000 << 12) | 3072).to_be_bytes());
+        b[12..16].copy_from_slice(&((3u32 << 25) | (8191 << 12) | 4095).to_be_bytes());
+        let t = Trailer::from_bytes(&b).unwrap();
+        assert_eq!(
+            t.shutter_open().as_secs_f64(),
+            3.0 + 1.0 + 3072.0 / 24_576_000.0
+        );
+        assert_eq!(t.shutter_open().as_nanos(), 4_000_125_000);
+        assert_eq!(t.shutter_close().cycles(), 8191);
+        assert_eq!(t.to_bytes(), b);
         assert_eq!(Trailer::from_bytes(&b[..15]), Err(TrailerError::Length(15)));
+        // Building one is still checked.
+        assert!(CycleTime::new(0, 8000, 0).is_err());
+        assert!(CycleTime::new(0, 0, 3072).is_err());
     }
 
     #[test]
