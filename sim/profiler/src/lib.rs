@@ -14,14 +14,17 @@
 //!   or between samples farther apart than `robot.max_sample_gap_ms`, the emulator
 //!   acquires nothing (the counter does not advance, the sensor clock runs on); a dropped
 //!   link is retried every `robot.reconnect_ms`;
-//! - the host side speaks the emulator link of
-//!   [`layerguard_scancontrol::protocol`] (TCP: `HELLO`, `QUERY`, `SET_POINTS`,
-//!   `SET_RATE`, `START`, `STOP`, `PROFILE` frames) to one controlling client at a time;
-//!   a client that goes away stops the stream.
+//! - the host side is a GigE Vision device ([`gige`]: GVCP, a GenICam XML, GVSP, the
+//!   scanCONTROL's registers and rules), as a real sensor is, and also speaks the
+//!   emulator's own TCP link of [`layerguard_scancontrol::protocol`] (`HELLO`, `QUERY`,
+//!   `SET_POINTS`, `SET_RATE`, `START`, `STOP`, `PROFILE` frames), kept for the tests that
+//!   run without root; one controlling client at a time over both; a client that goes
+//!   away stops the stream.
 //!
 //! Layout:
 //! - [`config`]: [`EmulatorConfig`], the TOML file (`profiler-emulator.toml` is the
 //!   commented example).
+//! - [`gige`]: the GigE Vision device.
 //! - [`pose_link`]: the sim link's lines, [`pose_link::PoseTrack`] and its reconnecting task.
 //! - [`sensor`]: [`sensor::EmulatedSensor`], one profile from a pose (synchronous core).
 //! - [`server`]: [`Emulator`], the link server and the paced acquisition thread.

@@ -292,12 +292,28 @@ fn handle(
         Command::WriteReg(_) | Command::WriteMem { .. } if !may_write => {
             (Status::AccessDenied, vec![0; 4])
         }
-        Command::WriteReg(pairs) => {
+        Command::WriteReg(_) | Command::WriteMem { .. } => {
+            // Register by register, in order, up to the first refused; the ack counts the
+            // registers written (WRITEREG) or their bytes (WRITEMEM).
+            let (pairs, unit) = match req.command {
+                Command::WriteMem { address, data } => (
+                    data.chunks_exact(4)
+                        .enumerate()
+                        .map(|(k, w)| {
+                            let v = u32::from_be_bytes([w[0], w[1], w[2], w[3]]);
+                            (address.wrapping_add(4 * k as u32), v)
+                        })
+                        .collect(),
+                    4,
+                ),
+                Command::WriteReg(pairs) => (pairs, 1),
+                _ => (Vec::new(), 1),
+            };
             let mut done = 0u16;
             let mut status = Status::Success;
             for (a, v) in pairs {
                 match write(registers, a, v, peer, controller, shared, sink, cmd) {
-                    Ok(()) => done += 1,
+                    Ok(()) => done += unit,
                     Err(s) => {
                         status = s;
                         break;
@@ -306,32 +322,6 @@ fn handle(
             }
             let mut out = 0u16.to_be_bytes().to_vec();
             out.extend_from_slice(&done.to_be_bytes());
-            (status, out)
-        }
-        Command::WriteMem { address, data } => {
-            let mut status = Status::Success;
-            let mut written = 0u16;
-            for (k, w) in data.chunks_exact(4).enumerate() {
-                let v = u32::from_be_bytes([w[0], w[1], w[2], w[3]]);
-                match write(
-                    registers,
-                    address.wrapping_add(4 * k as u32),
-                    v,
-                    peer,
-                    controller,
-                    shared,
-                    sink,
-                    cmd,
-                ) {
-                    Ok(()) => written += 4,
-                    Err(s) => {
-                        status = s;
-                        break;
-                    }
-                }
-            }
-            let mut out = 0u16.to_be_bytes().to_vec();
-            out.extend_from_slice(&written.to_be_bytes());
             (status, out)
         }
         Command::Other(_) => (Status::NotImplemented, Vec::new()),
