@@ -43,8 +43,10 @@ const STRIPE_1: u32 = 1 << 20;
 /// A rearrangement the SDK would refuse to convert, or that carries no profile.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum ContainerError {
+    /// The register's points code (bits 12-15) names no 29xx resolution.
     #[error("rearrangement {0:#010x}: points code {1} is not 7..=10 (160 to 1280 points)")]
     Points(u32, u32),
+    /// The fields, stripes or timestamp bits give no decodable profile.
     #[error("rearrangement {0:#010x}: {1}")]
     Fields(u32, &'static str),
 }
@@ -107,6 +109,7 @@ impl ContainerLayout {
         )
     }
 
+    /// The sensor model (scaling of the raw words).
     pub fn model(&self) -> SensorModel {
         self.model
     }

@@ -56,7 +56,9 @@ pub fn max_rate_hz(field: u8) -> Option<f64> {
 /// Shutter and idle times, in 10 µs steps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Timing {
+    /// Shutter (exposure) time, steps of 10 µs.
     pub shutter: u32,
+    /// Idle time between two exposures, steps of 10 µs.
     pub idle: u32,
 }
 
@@ -77,13 +79,16 @@ impl Timing {
 /// A rate the sensor cannot run.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum RateError {
+    /// No such measuring field.
     #[error("measuring field {0} does not exist (0 to 127)")]
     Field(u8),
+    /// Faster than the measuring field allows.
     #[error(
         "{requested} profiles/s is above the {max} profiles/s of measuring field {field}; \
          the nearest rate it runs is {max}"
     )]
     AboveField { requested: f64, field: u8, max: f64 },
+    /// The shutter alone takes longer than the period.
     #[error(
         "{requested} profiles/s with a {shutter_us} µs shutter: shutter + idle (at least 10 µs) \
          allows at most {max:.1} profiles/s"
@@ -93,16 +98,19 @@ pub enum RateError {
         shutter_us: u32,
         max: f64,
     },
+    /// Slower than the longest shutter and idle times allow.
     #[error(
         "{requested} profiles/s is below the slowest rate, {min:.2} profiles/s (shutter + idle \
          at most 2 x 40.95 ms)"
     )]
     TooSlow { requested: f64, min: f64 },
+    /// One profile per frame cannot go this fast.
     #[error(
         "{requested} profiles/s needs container transmission (one profile per frame runs up \
          to {MAX_FRAME_PER_PROFILE_HZ} profiles/s)"
     )]
     NeedsContainer { requested: f64 },
+    /// Not a positive finite number.
     #[error("{0} profiles/s is not a rate")]
     NotARate(f64),
 }

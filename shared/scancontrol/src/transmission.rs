@@ -17,6 +17,7 @@ pub enum Transmission {
 }
 
 impl Transmission {
+    /// The sensor model (scaling of the raw words).
     pub fn model(&self) -> SensorModel {
         match self {
             Transmission::Profile(l) => l.model(),
