@@ -202,16 +202,21 @@ pub fn decode_into(
             }
         }
         let z = u16::from_be_bytes([p[z_off], p[z_off + 1]]);
-        points.push((z != 0).then(|| {
-            let x = u16::from_be_bytes([p[x_off], p[x_off + 1]]);
-            PointMm {
-                x_mm: f64::from(i32::from(x) - 32768) * scaling,
-                z_mm: f64::from(i32::from(z) - 32768) * scaling + offset,
-            }
-        }));
+        let x = u16::from_be_bytes([p[x_off], p[x_off + 1]]);
+        points.push(point_mm(scaling, offset, x, z));
     }
     points.resize(layout.transmitted_points(), None);
     Ok(trailer)
+}
+
+/// The point of raw words `x` and `z` in millimetres, as the SDK computes them (`None`
+/// for Z 0, no reflection), for a model's `scaling` and Z `offset`.
+#[inline]
+pub(crate) fn point_mm(scaling: f64, offset: f64, x: u16, z: u16) -> Option<PointMm> {
+    (z != 0).then(|| PointMm {
+        x_mm: f64::from(i32::from(x) - 32768) * scaling,
+        z_mm: f64::from(i32::from(z) - 32768) * scaling + offset,
+    })
 }
 
 /// Encodes one profile as the sensor sends it and appends it to `out`: `records` holds

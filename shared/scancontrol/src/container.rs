@@ -26,7 +26,7 @@
 
 use thiserror::Error;
 
-use crate::codec::{DecodeError, PointMm};
+use crate::codec::{DecodeError, PointMm, point_mm};
 use crate::layout::{POINT_BYTES, RECORD_BYTES, Reflection, SensorModel, TRAILER_BYTES};
 use crate::trailer::Trailer;
 
@@ -252,14 +252,8 @@ impl ContainerLayout {
                 points.push(None);
                 continue;
             }
-            let z = self.read(&row[zi..]);
-            points.push((z != 0).then(|| {
-                let x = self.read(&row[xi..]);
-                PointMm {
-                    x_mm: f64::from(i32::from(x) - 32768) * scaling,
-                    z_mm: f64::from(i32::from(z) - 32768) * scaling + offset,
-                }
-            }));
+            let (x, z) = (self.read(&row[xi..]), self.read(&row[zi..]));
+            points.push(point_mm(scaling, offset, x, z));
         }
         Ok(trailer)
     }

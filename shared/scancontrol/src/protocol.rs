@@ -340,6 +340,25 @@ pub fn profile_frame_header(buffer_len: usize, out: &mut Vec<u8>) {
     put_header(out, kind::PROFILE, buffer_len);
 }
 
+/// The profile buffers of the `PROFILE` frames in `bytes` (as [`encode_profile`] and
+/// [`profile_frame_header`] write them), without copying; other frames are skipped, and a
+/// frame cut short ends the walk.
+pub fn profile_buffers(bytes: &[u8]) -> impl Iterator<Item = &[u8]> {
+    let mut rest = bytes;
+    std::iter::from_fn(move || {
+        loop {
+            let head = rest.get(..5)?;
+            let len = u32::from_le_bytes([head[0], head[1], head[2], head[3]]) as usize;
+            let body = rest.get(5..4 + len.max(1))?;
+            let kind = head[4];
+            rest = &rest[4 + len.max(1)..];
+            if kind == kind::PROFILE {
+                return Some(body);
+            }
+        }
+    })
+}
+
 /// Parses the first frame of `bytes`: `Ok(None)` if the bytes end before the frame does,
 /// else the frame and how many bytes it took. An error means the stream cannot be
 /// resynchronised: close the connection.
@@ -465,6 +484,15 @@ mod tests {
             assert_eq!(ErrorCode::from_code(c).code(), c);
         }
         assert!(check_points_per_profile(640).is_ok());
+        // The buffers of a batch of frames, other frames skipped, a cut frame the end.
+        let mut batch = Vec::new();
+        encode_profile(&[1, 2, 3], &mut batch);
+        Frame::Query.encode(&mut batch);
+        encode_profile(&[4; 10], &mut batch);
+        encode_profile(&[5; 10], &mut batch);
+        batch.truncate(batch.len() - 1);
+        let buffers: Vec<&[u8]> = profile_buffers(&batch).collect();
+        assert_eq!(buffers, [&[1u8, 2, 3][..], &[4; 10][..]]);
         assert!(check_points_per_profile(480).is_err());
         assert!(check_points_per_profile(500).is_err());
     }

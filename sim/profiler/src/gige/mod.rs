@@ -30,6 +30,7 @@ use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket as StdUdpSocket};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use layerguard_scancontrol::protocol::profile_buffers;
 use layerguard_scancontrol::{BufferLayout, ProfileConfig, host_now_ns};
 use serde::{Deserialize, Serialize};
 use tokio::net::UdpSocket;
@@ -489,7 +490,7 @@ async fn stream_task(
                         }
                     });
                 };
-                for buffer in frames_of(&batch) {
+                for buffer in profile_buffers(&batch) {
                     let timestamp = host_now_ns().saturating_sub(power_up);
                     match setup.transmission {
                         Transmission::Profile(l) => {
@@ -524,17 +525,4 @@ async fn stream_task(
     if send_errors > 0 {
         warn!("{send_errors} GVSP packets could not be sent (no host listening).");
     }
-}
-
-/// The profile buffers of one batch of the acquisition thread (TCP-link frames: length
-/// u32 LE, kind u8, buffer).
-fn frames_of(batch: &[u8]) -> impl Iterator<Item = &[u8]> {
-    let mut rest = batch;
-    std::iter::from_fn(move || {
-        let head = rest.get(..5)?;
-        let len = u32::from_le_bytes([head[0], head[1], head[2], head[3]]) as usize;
-        let body = rest.get(5..4 + len)?;
-        rest = &rest[4 + len..];
-        Some(body)
-    })
 }
