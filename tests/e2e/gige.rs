@@ -19,7 +19,9 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use layerguard_tests::robot::{RobotPorts, robot_emulator};
-use layerguard_tests::{Proc, Router, bin, free_port, http_get, metric, service, workspace_root};
+use layerguard_tests::{
+    Proc, Router, bin, free_port, http_get, metric, service, wait_until, workspace_root,
+};
 
 /// A network namespace with only `lo`, deleted on drop; the calling thread lives in it.
 struct Netns(String);
@@ -338,6 +340,52 @@ fn a_rate_the_measuring_field_cannot_reach_is_refused_with_the_nearest() -> anyh
         err.contains("192 profiles/s") && err.contains("measuring field 2"),
         "{err}"
     );
+    Ok(())
+}
+
+#[test]
+fn a_gige_vision_camera_that_is_no_scancontrol_is_refused_by_its_model_name() -> anyhow::Result<()>
+{
+    // aravis's own fake GigE Vision camera: a device we did not write, and no profiler.
+    let _ns = Netns::enter("fake")?;
+    let dir = tempfile::tempdir()?;
+    let d = dir.path();
+    let mut fake = Proc::start(
+        "arv-fake-gv-camera",
+        Path::new("/usr/bin/arv-fake-gv-camera-0.8"),
+        &["-i".to_string(), "127.0.0.1".to_string()],
+        d,
+    )?;
+    fake.wait_ready(Duration::from_secs(30), "the fake camera to answer", || {
+        arv(
+            "arv-tool-0.8",
+            &["-a", "127.0.0.1", "control", "DeviceModelName"],
+        )
+        .is_ok()
+    })?;
+    let router = Router::start(d)?;
+    let cfg = d.join("profiler.toml");
+    std::fs::write(
+        &cfg,
+        "[sensor]\nsource = \"gige\"\naddress = \"127.0.0.1\"\n",
+    )?;
+    let m = free_port();
+    let p = service("profiler", &router, "fake", &cfg, m, d)?;
+    let log = p.log.clone();
+    wait_until(
+        Duration::from_secs(30),
+        "the refusal in the profiler's log",
+        || {
+            std::fs::read_to_string(&log)
+                .is_ok_and(|l| l.contains("DeviceModelName \"Fake\" is not a scanCONTROL 29xx"))
+        },
+    )?;
+    assert!(
+        http_get(m, "/health").is_err(),
+        "a refused sensor is no healthy one"
+    );
+    let text = http_get(m, "/metrics")?;
+    assert_eq!(value(&text, "profiles_total"), 0.0, "{text}");
     Ok(())
 }
 
