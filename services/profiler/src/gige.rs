@@ -35,6 +35,7 @@ use std::time::{Duration, Instant};
 use aravis::glib::object::Cast;
 use aravis::prelude::*;
 use aravis::{Buffer, BufferStatus, Camera, GvStream, GvStreamPacketResend};
+use layerguard_scancontrol::registers as reg;
 use layerguard_scancontrol::timing::Timing;
 use layerguard_scancontrol::{
     BufferLayout, ContainerLayout, PartialProfile, ProfileConfig, SensorModel, Transmission,
@@ -180,15 +181,6 @@ fn drive(s: &GigeSettings, tx: &mpsc::Sender<SensorEvent>, stop: &AtomicBool) {
     }
 }
 
-const TRANSMISSION_MODE: u64 = 0xf0f0_0604;
-const REARRANGEMENT: u64 = 0xf0f0_080c;
-const CONTAINER_SIZE: u64 = 0xf0e0_070c;
-const FIELD: u64 = 0xf0f0_0880;
-const SHUTTER: u64 = 0xf0f0_081c;
-const IDLE: u64 = 0xf0f0_0800;
-const MAINTENANCE: u64 = 0xf0f0_088c;
-const HEARTBEAT: u64 = 0x0938;
-const CCP: u64 = 0x0A00;
 /// Stream buffers queued with aravis (the SDK's 50).
 const BUFFERS: usize = 50;
 
@@ -212,7 +204,7 @@ fn session(
         .gv_set_packet_size((s.packet_bytes + 36) as i32)
         .map_err(e("GevSCPSPacketSize"))?;
     device
-        .write_register(HEARTBEAT, s.heartbeat_ms)
+        .write_register(u64::from(reg::HEARTBEAT), s.heartbeat_ms)
         .map_err(e("heartbeat timeout (0x0938)"))?;
     let container = matches!(transmission, Transmission::Container(_));
     let (kind, pixel) = if container {
@@ -231,7 +223,7 @@ fn session(
             if s.points == 1280 {
                 // The SDK's workaround: 1280 points by the raw transmission mode 2.
                 device
-                    .write_register(TRANSMISSION_MODE, 0x4000_0000)
+                    .write_register(u64::from(reg::TRANSMISSION_MODE), 0x4000_0000)
                     .map_err(e("resolution (0xf0f00604)"))?;
             } else {
                 let mode = match s.points {
@@ -261,29 +253,32 @@ fn session(
         }
         Transmission::Container(c) => {
             device
-                .write_register(REARRANGEMENT, c.register())
+                .write_register(u64::from(reg::REARRANGEMENT), c.register())
                 .map_err(e("rearrangement (0xf0f0080c)"))?;
             device
-                .write_register(CONTAINER_SIZE, u32::from(s.container_profiles))
+                .write_register(
+                    u64::from(reg::CONTAINER_SIZE),
+                    u32::from(s.container_profiles),
+                )
                 .map_err(e("container size (0xf0e0070c)"))?;
             usize::from(s.container_profiles)
         }
     };
     device
-        .write_register(FIELD, 0x8200_0000 | u32::from(s.field))
+        .write_register(u64::from(reg::FIELD), 0x8200_0000 | u32::from(s.field))
         .map_err(e("measuring field (0xf0f00880)"))?;
     device
-        .write_register(SHUTTER, s.timing.shutter)
+        .write_register(u64::from(reg::SHUTTER), s.timing.shutter)
         .map_err(e("shutter time (0xf0f0081c)"))?;
     device
-        .write_register(IDLE, s.timing.idle)
+        .write_register(u64::from(reg::IDLE), s.timing.idle)
         .map_err(e("idle time (0xf0f00800)"))?;
     let maintenance = device
-        .read_register(MAINTENANCE)
+        .read_register(u64::from(reg::MAINTENANCE))
         .map_err(e("maintenance (0xf0f0088c)"))?
         .1;
     device
-        .write_register(MAINTENANCE, maintenance | 0xC0)
+        .write_register(u64::from(reg::MAINTENANCE), maintenance | 0xC0)
         .map_err(e("maintenance (0xf0f0088c)"))?;
 
     let profile_bytes = transmission.profile_bytes();
@@ -349,7 +344,7 @@ fn session(
             // Nothing streams (the robot may be standing): is the device still there,
             // and still ours?
             last_buffer = Instant::now();
-            match device.read_register(CCP) {
+            match device.read_register(u64::from(reg::CCP)) {
                 Ok((_, v)) if v & 0x3 != 0 => {}
                 Ok(_) => break Err("control of the device was lost (heartbeat)".to_string()),
                 Err(err) => break Err(format!("the device stopped answering: {err}")),

@@ -93,6 +93,7 @@ pub mod gaps;
 pub mod layout;
 pub mod protocol;
 pub mod recording;
+pub mod registers;
 pub mod timing;
 pub mod trailer;
 pub mod transmission;

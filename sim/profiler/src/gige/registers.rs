@@ -46,18 +46,14 @@ pub const VIEW_BASE: u32 = 0x2000_0000;
 /// The GenICam XML.
 pub const XML: &str = include_str!("scancontrol-29xx.xml");
 
-pub const CCP: u32 = 0x0A00;
-pub const HEARTBEAT: u32 = 0x0938;
+pub use layerguard_scancontrol::registers::{CCP, HEARTBEAT, TRANSMISSION_ENABLE};
+use layerguard_scancontrol::registers::{
+    FIELD, IDLE, MODE_CSR, REARRANGEMENT, SHUTTER, TRANSMISSION_MODE,
+};
+
 pub const SCP_PORT: u32 = 0x0D00;
 pub const SCPS: u32 = 0x0D04;
 pub const SCDA: u32 = 0x0D18;
-const TRANSMISSION_MODE: u32 = 0xf0f0_0604;
-pub const TRANSMISSION_ENABLE: u32 = 0xf0f0_0614;
-const IDLE: u32 = 0xf0f0_0800;
-const SHUTTER: u32 = 0xf0f0_081c;
-const REARRANGEMENT: u32 = 0xf0f0_080c;
-const FIELD: u32 = 0xf0f0_0880;
-const MODE_CSR: u32 = 0xf0e0_0000;
 
 /// Offsets of the view registers.
 mod view {
@@ -679,6 +675,7 @@ impl Registers {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use layerguard_scancontrol::registers::CONTAINER_SIZE;
 
     fn device() -> Registers {
         let mut r = Registers::new(Identity {
@@ -775,7 +772,7 @@ mod tests {
         );
         // Container of 8 profiles at 1280 points: streams.
         r.write(TRANSMISSION_MODE, 0xE000_0000).unwrap();
-        r.write(MODE_CSR + 0x70C, 8).unwrap();
+        r.write(CONTAINER_SIZE, 8).unwrap();
         assert_eq!(r.read(VIEW_BASE + view::WIDTH), Ok(3 * 1280));
         assert_eq!(r.read(VIEW_BASE + view::PAYLOAD), Ok(8 * 7680));
         let Effect::Start(s) = r.write(TRANSMISSION_ENABLE, 0x8000_0000).unwrap() else {
