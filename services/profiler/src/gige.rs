@@ -220,19 +220,17 @@ fn session(
         .map_err(e("PixelFormat"))?;
     let per_frame = match transmission {
         Transmission::Profile(layout) => {
-            if s.points == 1280 {
+            let mode = reg::mode_of_points(s.points)
+                .ok_or_else(|| format!("{} points per profile: no transmission mode", s.points))?;
+            if mode == 2 {
                 // The SDK's workaround: 1280 points by the raw transmission mode 2.
                 device
-                    .write_register(u64::from(reg::TRANSMISSION_MODE), 0x4000_0000)
+                    .write_register(u64::from(reg::TRANSMISSION_MODE), mode << 29)
                     .map_err(e("resolution (0xf0f00604)"))?;
             } else {
-                let mode = match s.points {
-                    640 => "VideoMode11Vita",
-                    320 => "VideoMode12Vita",
-                    _ => "VideoMode13Vita",
-                };
+                // VideoMode11Vita, 12 and 13 name modes 3, 4 and 5.
                 camera
-                    .set_string("Resolution", mode)
+                    .set_string("Resolution", &format!("VideoMode{}Vita", 8 + mode))
                     .map_err(e("Resolution"))?;
             }
             let (x, y, w, h) = match layout.config() {

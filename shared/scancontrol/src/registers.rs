@@ -28,3 +28,35 @@ pub const MODE_CSR: u32 = 0xf0e0_0000;
 /// The container's image size, `(width << 16) | profiles` (width 0: from the
 /// rearrangement).
 pub const CONTAINER_SIZE: u32 = MODE_CSR + 0x70C;
+
+/// Points per profile of transmission mode `mode` (2-5); `None` for any other mode.
+pub fn points_of_mode(mode: u32) -> Option<u16> {
+    match mode {
+        2 => Some(1280),
+        3 => Some(640),
+        4 => Some(320),
+        5 => Some(160),
+        _ => None,
+    }
+}
+
+/// The transmission mode of `points` per profile; `None` unless one of the four
+/// resolutions.
+pub fn mode_of_points(points: u16) -> Option<u32> {
+    (2..=5).find(|&m| points_of_mode(m) == Some(points))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn modes_and_resolutions_match() {
+        for p in crate::layout::RESOLUTIONS {
+            assert_eq!(mode_of_points(p).and_then(points_of_mode), Some(p));
+        }
+        assert_eq!(mode_of_points(1280), Some(2));
+        assert_eq!(mode_of_points(480), None);
+        assert_eq!(points_of_mode(7), None);
+    }
+}

@@ -48,7 +48,7 @@ pub const XML: &str = include_str!("scancontrol-29xx.xml");
 
 pub use layerguard_scancontrol::registers::{CCP, HEARTBEAT, TRANSMISSION_ENABLE};
 use layerguard_scancontrol::registers::{
-    FIELD, IDLE, MODE_CSR, REARRANGEMENT, SHUTTER, TRANSMISSION_MODE,
+    FIELD, IDLE, MODE_CSR, REARRANGEMENT, SHUTTER, TRANSMISSION_MODE, points_of_mode,
 };
 
 pub const SCP_PORT: u32 = 0x0D00;
@@ -164,16 +164,6 @@ pub struct Registers {
 fn put_str(b: &mut [u8], at: usize, len: usize, s: &str) {
     let n = s.len().min(len - 1);
     b[at..at + n].copy_from_slice(&s.as_bytes()[..n]);
-}
-
-fn points_of_mode(mode: u32) -> Option<u16> {
-    match mode {
-        2 => Some(1280),
-        3 => Some(640),
-        4 => Some(320),
-        5 => Some(160),
-        _ => None,
-    }
 }
 
 impl Registers {
