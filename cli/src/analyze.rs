@@ -20,7 +20,7 @@ use layerguard_cloud::pcd;
 use layerguard_cloud::pipeline::detect_profiles;
 use layerguard_geometry::Plane;
 use layerguard_identify::{IdentifyParams, PlaneSource};
-use layerguard_inspector::analysis::{Analyzer, Classifier};
+use layerguard_inspect::{Analyzer, Classifier};
 use serde::Serialize;
 
 /// Arguments of `layerguard analyze`.

@@ -17,7 +17,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
 use layerguard_classify::model::civil_from_days;
-use layerguard_wire::Cell;
+use layerguard_wire::CellId;
 use rcgen::{
     BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair,
     KeyUsagePurpose, date_time_ymd,
@@ -59,7 +59,7 @@ pub struct Args {
 
 /// Writes the CA and every party's certificate.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let cell = Cell::new(&args.cell)?;
+    let cell = CellId::new(&args.cell)?;
     let mut hosts = vec!["localhost".to_owned(), "127.0.0.1".to_owned()];
     hosts.extend(args.host.iter().cloned());
     write_all(&args.out, &cell, &hosts, args.days, args.reissue)?;
@@ -76,7 +76,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 /// The router's certificate names `hosts`. Refuses to replace an existing CA.
 pub fn write_all(
     dir: &Path,
-    cell: &Cell,
+    cell: &CellId,
     hosts: &[String],
     days: u32,
     reissue: bool,
@@ -137,7 +137,7 @@ pub fn write_all(
     Ok(())
 }
 
-fn ca_params(cell: &Cell, days: u32) -> anyhow::Result<CertificateParams> {
+fn ca_params(cell: &CellId, days: u32) -> anyhow::Result<CertificateParams> {
     let mut params = CertificateParams::new(Vec::<String>::new())?;
     params
         .distinguished_name
@@ -183,7 +183,7 @@ mod tests {
     #[test]
     fn a_second_ca_is_refused_and_reissue_keeps_the_first() {
         let dir = tempfile::tempdir().unwrap();
-        let cell = Cell::new("c1").unwrap();
+        let cell = CellId::new("c1").unwrap();
         write_all(dir.path(), &cell, &["localhost".into()], 10, false).unwrap();
         let ca = fs::read_to_string(dir.path().join("ca.pem")).unwrap();
         let robot = fs::read_to_string(dir.path().join("robot-io.pem")).unwrap();

@@ -26,7 +26,7 @@ use layerguard_abb::client::ClientOptions;
 use layerguard_abb::{ClientError, CommandClient, Job, ReplyError, parse_job};
 use layerguard_runtime::config::ZenohMode;
 use layerguard_runtime::{ZenohConfig, open_session};
-use layerguard_wire::Cell;
+use layerguard_wire::CellId;
 
 /// `layerguard job`.
 #[derive(clap::Args)]
@@ -226,7 +226,7 @@ async fn watch_replies(
     certs: Option<PathBuf>,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<zenoh::Session> {
-    let cell = Cell::new(cell)?;
+    let cell = CellId::new(cell)?;
     let cfg = ZenohConfig {
         mode: ZenohMode::Client,
         connect: vec![router.to_owned()],

@@ -18,7 +18,7 @@ use layerguard_tests::{
 use layerguard_wire::msg::{
     CommandReply, Header, Motion, Pose, RobotCommand, RobotState, SafeCommand,
 };
-use layerguard_wire::{Cell, encode, now_ns};
+use layerguard_wire::{CellId, encode, now_ns};
 
 const CELL: &str = "sec";
 
@@ -120,7 +120,7 @@ fn spoofed_state(seq: u64) -> RobotState {
 }
 
 /// The services whose liveliness tokens the observer sees now.
-fn tokens(rt: &tokio::runtime::Runtime, session: &zenoh::Session, cell: &Cell) -> Vec<String> {
+fn tokens(rt: &tokio::runtime::Runtime, session: &zenoh::Session, cell: &CellId) -> Vec<String> {
     rt.block_on(async {
         let Ok(replies) = session.liveliness().get(cell.health_all()).await else {
             return Vec::new();
@@ -187,7 +187,7 @@ struct Cellside {
     p: RobotPorts,
     rt: tokio::runtime::Runtime,
     session: zenoh::Session,
-    cell: Cell,
+    cell: CellId,
 }
 
 fn cellside() -> anyhow::Result<Cellside> {
@@ -210,7 +210,7 @@ fn cellside() -> anyhow::Result<Cellside> {
         p: RobotPorts::free(),
         rt,
         session,
-        cell: Cell::new(CELL)?,
+        cell: CellId::new(CELL)?,
     })
 }
 

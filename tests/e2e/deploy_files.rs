@@ -3,7 +3,8 @@
 //! is not packaged for Debian: see the README, Deployment) with every PromQL expression parsed by
 //! `promtool`, every metric the rules and panels use against the metrics the services
 //! register, the Zenoh configs loaded by zenoh itself, the systemd units by
-//! `systemd-analyze verify`, and the compose files against each other and `deploy/`.
+//! `systemd-analyze verify`, the compose files against each other and `deploy/`, and every
+//! service config in `deploy/config/` loaded and checked as its service would.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -1344,5 +1345,64 @@ fn alertmanager_routes_critical_alerts_to_the_pager_and_inhibits_service_down() 
         }),
         "{inhibit:?}"
     );
+    Ok(())
+}
+
+/// `deploy/config/<service>.toml`, loaded as the service loads it (unknown keys refused)
+/// and checked as it checks it at start.
+fn shipped<C: layerguard_runtime::HasRuntime + serde::de::DeserializeOwned>(
+    file: &Path,
+) -> anyhow::Result<C> {
+    let mut cfg: C = layerguard_runtime::load_toml(Some(file))?;
+    assert_eq!(cfg.runtime_mut().cell, "cell-1", "{}", file.display());
+    cfg.check()
+        .with_context(|| format!("{} is refused", file.display()))?;
+    Ok(cfg)
+}
+
+#[test]
+fn every_file_in_deploy_config_loads_as_its_service_config() -> anyhow::Result<()> {
+    let mut seen = BTreeSet::new();
+    for entry in std::fs::read_dir(path("deploy/config"))? {
+        let file = entry?.path();
+        let name = file
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or_default()
+            .to_owned();
+        match name.as_str() {
+            "robot-io" => {
+                let c: layerguard_robot_io::Config = shipped(&file)?;
+                // It spells out the stock map, which is the default.
+                assert_eq!(
+                    c.io_map,
+                    layerguard_robot_io::io_map::IoMapConfig::default()
+                );
+                assert_eq!(
+                    c.io.group_outputs,
+                    layerguard_robot_io::IoConfig::default().group_outputs
+                );
+            }
+            "profiler" => {
+                let c: layerguard_profiler::Config = shipped(&file)?;
+                assert_eq!(c.sensor.source, layerguard_profiler::Source::Gige);
+            }
+            "pose-fusion" => drop(shipped::<layerguard_pose_fusion::Config>(&file)?),
+            "cleaning" => drop(shipped::<layerguard_cleaning::Config>(&file)?),
+            "inspector" => drop(shipped::<layerguard_inspector::Config>(&file)?),
+            "alerting" => drop(shipped::<layerguard_alerting::Config>(&file)?),
+            other => bail!("deploy/config/{other}: no service of that name"),
+        }
+        seen.insert(name);
+    }
+    let services = [
+        "alerting",
+        "cleaning",
+        "inspector",
+        "pose-fusion",
+        "profiler",
+        "robot-io",
+    ];
+    assert_eq!(seen, BTreeSet::from(services.map(String::from)));
     Ok(())
 }

@@ -279,6 +279,11 @@ fn the_profiler_captures_2000_hz_containers_and_192_hz_full_profiles_without_a_l
         "{fast}"
     );
     assert_eq!(
+        value(&fast, "buffers_dropped_total{reason=\"late\"}"),
+        0.0,
+        "{fast}"
+    );
+    assert_eq!(
         value(&fast, "buffers_dropped_total{reason=\"garbled\"}"),
         0.0,
         "{fast}"

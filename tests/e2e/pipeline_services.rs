@@ -10,7 +10,7 @@ use layerguard_tests::{
     service, wait_until, workspace_root,
 };
 use layerguard_wire::msg::{Profile, SegmentedWindow};
-use layerguard_wire::{Cell, encode};
+use layerguard_wire::{CellId, encode};
 
 fn args(list: &[&str]) -> Vec<String> {
     list.iter().map(|s| s.to_string()).collect()
@@ -86,11 +86,11 @@ fn a_recorded_capture_replays_the_same_profiles_and_a_silent_sensor_is_unhealthy
     let session = rt.block_on(layerguard_tests::client_session(&router))?;
     let live = rt.block_on(Collected::<Profile>::on(
         &session,
-        Cell::new("cap1")?.profile(),
+        CellId::new("cap1")?.profile(),
     ))?;
     let replayed = rt.block_on(Collected::<Profile>::on(
         &session,
-        Cell::new("rep1")?.profile(),
+        CellId::new("rep1")?.profile(),
     ))?;
 
     let recording = d.join("capture.lgrec");
@@ -209,7 +209,7 @@ fn an_overloaded_cleaning_service_drops_whole_windows_and_counts_them() -> anyho
     )?;
     let m = free_port();
     let _svc = service("cleaning", &router, "ovl1", &d.join("cleaning.toml"), m, d)?;
-    let cell = Cell::new("ovl1")?;
+    let cell = CellId::new("ovl1")?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
@@ -324,7 +324,7 @@ fn windows_with_nothing_in_view_are_reported_and_warned_of_but_never_pause() -> 
         ma,
         d,
     )?;
-    let cell = Cell::new(cell_id)?;
+    let cell = CellId::new(cell_id)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;

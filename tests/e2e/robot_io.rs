@@ -15,7 +15,7 @@ use layerguard_tests::{
     Collected, Proc, Router, bin, emulator_io, emulator_state, http_get, metric, wait_until,
 };
 use layerguard_wire::msg::{CommandReply, Motion, RobotState, SafeCommand};
-use layerguard_wire::{Cell, encode, now_ns};
+use layerguard_wire::{CellId, encode, now_ns};
 
 #[test]
 fn state_flows_and_a_pause_stops_the_robot_with_the_laser_outputs_off() -> anyhow::Result<()> {
@@ -202,7 +202,7 @@ fn a_garbage_reply_is_an_error_and_never_acknowledged() -> anyhow::Result<()> {
         .enable_all()
         .build()?;
     let session = rt.block_on(layerguard_tests::client_session(&router))?;
-    let cell = Cell::new("rio3")?;
+    let cell = CellId::new("rio3")?;
     let replies = rt.block_on(Collected::<CommandReply>::on(&session, cell.robot_reply()))?;
     let mut rio = robot_io(&p, &router, "rio3", "", dir.path())?;
     let reply = command(&rt, &session, &cell, &replies, &pause(7))?;

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use layerguard_tests::{Proc, Router, bin, free_port, http_get, metric, wait_until};
 use layerguard_wire::msg::{CloudChunk, Header, ProfileSpan};
-use layerguard_wire::{Cell, encode, points};
+use layerguard_wire::{CellId, encode, points};
 
 #[test]
 fn unknown_config_key_is_named_and_refused() -> anyhow::Result<()> {
@@ -59,7 +59,7 @@ fn undecodable_input_is_counted_and_the_service_keeps_running() -> anyhow::Resul
         http_get(metrics_port, "/metrics").is_ok()
     })?;
 
-    let cell = Cell::new("t2")?;
+    let cell = CellId::new("t2")?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;

@@ -20,7 +20,7 @@ use layerguard_tests::robot::{
 };
 use layerguard_tests::{Collected, Router, bin, client_session, wait_until};
 use layerguard_wire::msg::{CommandReply, Header, Motion, RobotCommand, RobotState, SafeCommand};
-use layerguard_wire::{Cell, encode, now_ns};
+use layerguard_wire::{CellId, encode, now_ns};
 
 struct Run {
     ack_ms: f64,
@@ -35,7 +35,7 @@ fn one(run: u64, job: &std::path::Path) -> anyhow::Result<Run> {
         .enable_all()
         .build()?;
     let session = rt.block_on(client_session(&router))?;
-    let cell = Cell::new("bench")?;
+    let cell = CellId::new("bench")?;
     let p = RobotPorts::free();
     let (_emu, planner) = streamed_emulator(&p, dir.path())?;
     let states = rt.block_on(Collected::<RobotState>::on(&session, cell.robot_state()))?;

@@ -5,7 +5,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use layerguard_wire::msg::{CommandReply, Header, RobotCommand, SafeCommand};
-use layerguard_wire::{Cell, encode, now_ns};
+use layerguard_wire::{CellId, encode, now_ns};
 
 use crate::{Collected, Proc, Router, bin, emulator_io, emulator_state, free_port, wait_until};
 
@@ -165,7 +165,7 @@ pub fn pause(id: u64) -> RobotCommand {
 pub fn command(
     rt: &tokio::runtime::Runtime,
     session: &zenoh::Session,
-    cell: &Cell,
+    cell: &CellId,
     replies: &Collected<CommandReply>,
     cmd: &RobotCommand,
 ) -> anyhow::Result<CommandReply> {
@@ -197,7 +197,7 @@ pub struct Bus {
     /// A client session of the router, as the observer.
     pub session: zenoh::Session,
     /// The cell.
-    pub cell: Cell,
+    pub cell: CellId,
 }
 
 impl Bus {
@@ -215,7 +215,7 @@ impl Bus {
             p: RobotPorts::free(),
             rt,
             session,
-            cell: Cell::new(name)?,
+            cell: CellId::new(name)?,
         })
     }
 }

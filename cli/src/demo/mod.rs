@@ -24,7 +24,7 @@ use layerguard_runtime::{Shutdown, ZenohConfig, open_session};
 use layerguard_wire::msg::{
     Alert, AlertKind, CommandReply, DefectClass, DefectReport, Motion, RobotState,
 };
-use layerguard_wire::{Cell, decode, now_ns};
+use layerguard_wire::{CellId, decode, now_ns};
 use serde::Serialize;
 
 use launch::{LaunchFile, Running};
@@ -149,7 +149,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         Outcome::PausedAfterDefect
     };
-    let cell = Cell::new(&launch.cell)?;
+    let cell = CellId::new(&launch.cell)?;
     let timeout = Duration::from_secs_f64(args.timeout_s.unwrap_or(launch.timeout_s));
     // A fresh CA for every run: the demo's bus is authenticated like a production cell's.
     let certs = out.join("certs");
@@ -292,7 +292,7 @@ fn line_model(root: &Path, launch: &LaunchFile, scene_path: &Path) -> anyhow::Re
 async fn watch_cell(
     router: &str,
     certs: Option<&Path>,
-    cell: &Cell,
+    cell: &CellId,
     obs: Shared,
     model: Arc<LineModel>,
 ) -> anyhow::Result<zenoh::Session> {

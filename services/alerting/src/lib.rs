@@ -13,10 +13,9 @@ pub mod rules;
 use std::time::Duration;
 
 use layerguard_runtime::net::Flow;
-use layerguard_runtime::{HasRuntime, Inbox, LivelinessWatch, Outbox, RuntimeConfig, Service};
-use layerguard_wire::msg::{
-    Alert, AlertKind, CommandReply, DefectReport, RobotCommand, RobotState,
-};
+use layerguard_runtime::{HasRuntime, LivelinessWatch, RuntimeConfig, Service};
+use layerguard_wire::keys;
+use layerguard_wire::msg::{Alert, AlertKind, RobotCommand};
 use layerguard_wire::now_ns;
 use serde::Deserialize;
 
@@ -99,31 +98,11 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         service_up.with_label_values(&[s.as_str()]).set(0);
     }
 
-    let mut reports = Inbox::<DefectReport>::declare(
-        &svc.session,
-        svc.cell.defect_report(),
-        256,
-        m,
-        "defect_report",
-    )
-    .await?;
-    let mut replies =
-        Inbox::<CommandReply>::declare(&svc.session, svc.cell.robot_reply(), 256, m, "robot_reply")
-            .await?;
-    let mut states =
-        Inbox::<RobotState>::declare(&svc.session, svc.cell.robot_state(), 64, m, "robot_state")
-            .await?;
-    let mut alerts =
-        Outbox::<Alert>::declare(&svc.session, svc.cell.alerts(), Flow::Control, m, "alerts")
-            .await?;
-    let mut cmds = Outbox::<RobotCommand>::declare(
-        &svc.session,
-        svc.cell.robot_command(),
-        Flow::Control,
-        m,
-        "robot_command",
-    )
-    .await?;
+    let mut reports = svc.inbox(keys::DEFECT_REPORT, 256).await?;
+    let mut replies = svc.inbox(keys::ROBOT_REPLY, 256).await?;
+    let mut states = svc.inbox(keys::ROBOT_STATE, 64).await?;
+    let mut alerts = svc.outbox(keys::ALERTS, Flow::Control).await?;
+    let mut cmds = svc.outbox(keys::ROBOT_COMMAND, Flow::Control).await?;
 
     let mut liveliness = LivelinessWatch::declare(&svc.session, &svc.cell).await?;
 
@@ -247,17 +226,4 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         laser_on.set(i64::from(core.laser_on()));
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod config_file_tests {
-    use super::*;
-
-    #[test]
-    fn the_shipped_config_file_parses() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../deploy/config/alerting.toml");
-        let cfg: Config = layerguard_runtime::load_toml(Some(&path)).expect("deploy config parses");
-        assert_eq!(cfg.runtime.cell, "cell-1");
-    }
 }

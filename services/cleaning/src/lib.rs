@@ -8,21 +8,22 @@
 //! - [`window`]: the timer and track-length windows (synchronous core).
 //! - [`archive`]: the PCD archive with its limits.
 //! - [`run`]: the service: input never waits for the analysis. Closed windows queue for the
-//!   worker in a bounded queue; when the worker is behind, whole windows are dropped and
-//!   counted (`windows_dropped_total{reason="behind"}`), and a window that lost a chunk on
+//!   worker ([`layerguard_runtime::Worker`]) in a bounded queue; when the worker is behind,
+//!   the oldest waiting window is dropped whole for the newest and counted
+//!   (`windows_dropped_total{reason="behind"}`), and a window that lost a chunk on
 //!   the way in is dropped whole (`reason="incomplete"`) rather than reported short.
 
 pub mod archive;
 pub mod window;
 
-use std::sync::mpsc::{SyncSender, TrySendError, sync_channel};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use layerguard_cloud::pipeline::{CleanParams, Cleaner};
 use layerguard_cloud::{PointCloud, Profiles};
 use layerguard_runtime::net::Flow;
-use layerguard_runtime::{Deadline, HasRuntime, Inbox, Outbox, RuntimeConfig, Service};
-use layerguard_wire::msg::{CloudChunk, SegmentedWindow, StageCounts};
+use layerguard_runtime::{Deadline, Done, HasRuntime, Offered, RuntimeConfig, Service, Worker};
+use layerguard_wire::keys;
+use layerguard_wire::msg::{SegmentedWindow, StageCounts};
 use layerguard_wire::{now_ns, points};
 use serde::Deserialize;
 use tokio::sync::mpsc;
@@ -53,7 +54,8 @@ pub struct Config {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QueueConfig {
-    /// Closed windows that may wait for the worker; one more is dropped (default 2).
+    /// Closed windows that may wait for the worker; one more drops the oldest waiting
+    /// (default 2).
     pub max_pending_windows: usize,
     /// A window cleaned later than this after the worker took it is counted
     /// (`windows_over_deadline_total`) and named in `/health`, ms (default 1000; a 2.5 M
@@ -82,14 +84,6 @@ impl HasRuntime for Config {
         );
         Ok(())
     }
-}
-
-/// What the worker hands back.
-struct Done {
-    msg: SegmentedWindow,
-    elapsed: Duration,
-    /// Why the window was not archived, when the archive is on and the write failed.
-    archive_error: Option<String>,
 }
 
 /// Runs the service until shutdown.
@@ -137,31 +131,17 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         dropped.with_label_values(&[reason]);
     }
 
-    let mut input = Inbox::<CloudChunk>::declare(
-        &svc.session,
-        svc.cell.cloud_workpiece(),
-        4096,
-        m,
-        "cloud_workpiece",
-    )
-    .await?;
-    let mut out = Outbox::<SegmentedWindow>::declare(
-        &svc.session,
-        svc.cell.cloud_segmented(),
-        Flow::Data,
-        m,
-        "cloud_segmented",
-    )
-    .await?;
+    let mut input = svc.inbox(keys::CLOUD_WORKPIECE, 4096).await?;
+    let mut out = svc.outbox(keys::CLOUD_SEGMENTED, Flow::Data).await?;
 
-    let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Done>();
-    let (work_tx, worker) = spawn_worker(
-        cleaner,
-        archive,
-        svc.cell.to_string(),
+    let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Done<Cleaned>>();
+    let cell = svc.cell.to_string();
+    let worker = Worker::spawn(
+        "cleaning-worker",
         cfg.queue.max_pending_windows,
         done_tx,
-        dropped.with_label_values(&["failed"]),
+        |w: &Window| w.id,
+        move |w| clean_window(&cleaner, archive.as_ref(), &cell, w),
     )?;
     let mut windower = Windower::new(mode);
     let mut tick = tokio::time::interval(Duration::from_millis(20));
@@ -179,17 +159,17 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                 tracing::warn!("Window {} lost a chunk on the way in; dropped whole.", w.id);
                 continue;
             }
-            match work_tx.try_send(w) {
-                Ok(()) => {}
-                Err(TrySendError::Full(w)) => {
+            match worker.offer(w) {
+                Offered::Queued => {}
+                Offered::Displaced(old) => {
                     dropped.with_label_values(&["behind"]).inc();
                     tracing::warn!(
-                        "Cleaning is behind: window {} ({} points) dropped whole.",
-                        w.id,
-                        w.points.len()
+                        "Cleaning is behind: the older window {} ({} points) dropped whole for a newer one.",
+                        old.id,
+                        old.points.len()
                     );
                 }
-                Err(TrySendError::Disconnected(_)) => worker_gone.set(true),
+                Offered::Gone(_) => worker_gone.set(true),
             }
         }
     };
@@ -215,20 +195,28 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                 Err(e) => tracing::warn!("Chunk {} has a bad point array: {e}.", c.header.seq),
             },
             _ = tick.tick() => hand_over(windower.tick(now_ns())),
-            Some(mut d) = done_rx.recv() => {
-                d.msg.header = out.header(d.msg.header.stamp_ns);
-                out.put(&d.msg).await?;
+            Some(d) = done_rx.recv() => {
+                let (mut msg, archive_error) = match d.result.map_err(anyhow::Error::msg).and_then(|r| r) {
+                    Ok(cleaned) => cleaned,
+                    Err(e) => {
+                        dropped.with_label_values(&["failed"]).inc();
+                        tracing::warn!("Window {} could not be cleaned: {e:#}", d.id);
+                        continue;
+                    }
+                };
+                msg.header = out.header(msg.header.stamp_ns);
+                out.put(&msg).await?;
                 windows_done.inc();
-                if d.msg.points.is_empty() {
+                if msg.points.is_empty() {
                     empty.inc();
                 }
-                points_out.inc_by(d.msg.counts.segmented);
+                points_out.inc_by(msg.counts.segmented);
                 clean_time.observe(d.elapsed.as_secs_f64());
-                deadline.record(d.msg.window, d.elapsed);
-                latency.observe(now_ns().saturating_sub(d.msg.header.stamp_ns) as f64 * 1e-9);
-                if let Some(e) = d.archive_error {
+                deadline.record(msg.window, d.elapsed);
+                latency.observe(now_ns().saturating_sub(msg.header.stamp_ns) as f64 * 1e-9);
+                if let Some(e) = archive_error {
                     archive_failed.inc();
-                    svc.health.set_note(format!("window {} was not archived: {e}", d.msg.window));
+                    svc.health.set_note(format!("window {} was not archived: {e}", msg.window));
                 }
             }
         }
@@ -237,59 +225,12 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
             anyhow::bail!("the cleaning worker stopped: no window can be cleaned");
         }
     }
-    drop(work_tx);
-    let _ = tokio::task::spawn_blocking(move || worker.join()).await;
+    worker.join().await;
     Ok(())
 }
 
-fn spawn_worker(
-    cleaner: Cleaner,
-    archive: Option<Archive>,
-    cell: String,
-    capacity: usize,
-    done: mpsc::UnboundedSender<Done>,
-    failed: prometheus::IntCounter,
-) -> std::io::Result<(SyncSender<Window>, std::thread::JoinHandle<()>)> {
-    let (tx, rx) = sync_channel::<Window>(capacity.max(1));
-    let handle = std::thread::Builder::new()
-        .name("cleaning-worker".into())
-        .spawn(move || {
-            for w in rx {
-                let t = Instant::now();
-                let id = w.id;
-                // A panic in the filters (a bug some cloud finds) loses that window, counted,
-                // and not the worker.
-                let cleaned = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    clean_window(&cleaner, archive.as_ref(), &cell, w)
-                }))
-                .unwrap_or_else(|p| {
-                    Err(anyhow::anyhow!(
-                        "Window {id}: cleaning panicked: {}",
-                        layerguard_runtime::service::panic_message(&*p)
-                    ))
-                });
-                match cleaned {
-                    Ok((msg, archive_error)) => {
-                        if done
-                            .send(Done {
-                                msg,
-                                elapsed: t.elapsed(),
-                                archive_error,
-                            })
-                            .is_err()
-                        {
-                            return;
-                        }
-                    }
-                    Err(e) => {
-                        failed.inc();
-                        tracing::warn!("{e}");
-                    }
-                }
-            }
-        })?;
-    Ok((tx, handle))
-}
+/// A cleaned window's message, and why it was not archived if the archive's write failed.
+type Cleaned = anyhow::Result<(SegmentedWindow, Option<String>)>;
 
 /// Cleans one window into its message (the header's `seq` is set by the publisher), with why
 /// it was not archived if the archive's write failed.
@@ -341,7 +282,7 @@ fn clean_window(
             tracing::debug!("Window {} ({n} points): nothing in view: {e}.", w.id);
             return Ok((empty, None));
         }
-        Err(e) => anyhow::bail!("Window {} ({n} points) could not be cleaned: {e}.", w.id),
+        Err(e) => anyhow::bail!("{n} points: {e}."),
     };
     let (archived, archive_error) =
         match archive.map(|a| a.write(cell, w.id, newest, &cleaned.cloud)) {
@@ -368,17 +309,4 @@ fn clean_window(
         ..empty
     };
     Ok((msg, archive_error))
-}
-
-#[cfg(test)]
-mod config_file_tests {
-    use super::*;
-
-    #[test]
-    fn the_shipped_config_file_parses() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../deploy/config/cleaning.toml");
-        let cfg: Config = layerguard_runtime::load_toml(Some(&path)).expect("deploy config parses");
-        assert_eq!(cfg.runtime.cell, "cell-1");
-    }
 }

@@ -3,30 +3,25 @@
 //! computes the features, classifies the window into none / bulge / dent / wavy and
 //! publishes a defect report with the located regions.
 //!
-//! Layout:
-//! - [`analysis`]: the synchronous core ([`analysis::Analyzer`]), also used by
-//!   `layerguard analyze`.
-//! - [`run`]: the service; analysis runs on a worker thread with `max_pending_windows`
-//!   queued at most. When the queue is full the arriving window is dropped and counted
-//!   (`windows_dropped_total{reason="behind"}`); the queued ones are judged in order, so
-//!   what was accepted is never skipped, and the next hop's window, which overlaps the
-//!   dropped one, is taken as soon as there is room.
-
-pub mod analysis;
+//! The synchronous core is `layerguard-inspect` ([`Analyzer`]), which `layerguard analyze`
+//! runs too. [`run`] is the service: analysis runs on a worker thread
+//! ([`layerguard_runtime::Worker`]) with `max_pending_windows` queued at most. When the
+//! queue is full, the oldest waiting window is dropped for the arriving one and counted
+//! (`windows_dropped_total{reason="behind"}`): the newest window says what the head is over
+//! now, and overlaps the dropped one.
 
 use std::path::PathBuf;
-use std::sync::mpsc::{SyncSender, TrySendError, sync_channel};
 
 use layerguard_geometry::Plane;
 use layerguard_identify::IdentifyParams;
+use layerguard_inspect::{Analyzer, Classifier, Verdict};
 use layerguard_runtime::net::Flow;
-use layerguard_runtime::{Deadline, HasRuntime, Inbox, Outbox, RuntimeConfig, Service};
+use layerguard_runtime::{Deadline, Done, HasRuntime, Offered, RuntimeConfig, Service, Worker};
+use layerguard_wire::keys;
 use layerguard_wire::msg::{DefectReport, SegmentedWindow};
 use layerguard_wire::{now_ns, points};
 use serde::Deserialize;
 use tokio::sync::mpsc;
-
-use analysis::{Analyzer, Classifier, Verdict};
 
 /// Service name.
 pub const NAME: &str = "inspector";
@@ -75,11 +70,28 @@ impl HasRuntime for Config {
     }
 }
 
+/// A window and its verdict: `Ok(None)` when it held no part top, nothing to judge.
 struct Judged {
     window: SegmentedWindow,
-    /// `Ok(None)`: the window held no part top, nothing to judge.
     verdict: Result<Option<Verdict>, String>,
-    elapsed_ms: f64,
+}
+
+/// Judges one window.
+fn judge(analyzer: &Analyzer, window: SegmentedWindow) -> Judged {
+    let verdict = if window.points.is_empty() {
+        Ok(None)
+    } else {
+        points::unpack_xyz(&window.points)
+            .map_err(|e| e.to_string())
+            .and_then(|pts| {
+                let plane = Plane::try_from(window.plane).ok();
+                analyzer
+                    .analyze(&pts, plane)
+                    .map(Some)
+                    .map_err(|e| e.to_string())
+            })
+    };
+    Judged { window, verdict }
 }
 
 /// Runs the service until shutdown.
@@ -136,48 +148,49 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         dropped.with_label_values(&[reason]);
     }
 
-    let mut input = Inbox::<SegmentedWindow>::declare(
-        &svc.session,
-        svc.cell.cloud_segmented(),
-        16,
-        m,
-        "cloud_segmented",
-    )
-    .await?;
-    let mut out = Outbox::<DefectReport>::declare(
-        &svc.session,
-        svc.cell.defect_report(),
-        Flow::Data,
-        m,
-        "defect_report",
-    )
-    .await?;
+    let mut input = svc.inbox(keys::CLOUD_SEGMENTED, 16).await?;
+    let mut out = svc.outbox(keys::DEFECT_REPORT, Flow::Data).await?;
     let deadline = Deadline::new(
         m,
         &svc.health,
         "window",
         std::time::Duration::from_millis(cfg.deadline_ms),
     )?;
-    let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Judged>();
-    let (work_tx, worker) = spawn_worker(analyzer, cfg.max_pending_windows, done_tx)?;
+    let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Done<Judged>>();
+    let worker = Worker::spawn(
+        "inspector-worker",
+        cfg.max_pending_windows,
+        done_tx,
+        |w: &SegmentedWindow| w.window,
+        move |w| judge(&analyzer, w),
+    )?;
     let thickness = cfg.identify.layer_thickness_mm;
 
     loop {
         tokio::select! {
             _ = svc.shutdown.wait() => break,
-            w = input.recv() => match work_tx.try_send(w) {
-                Ok(()) => {}
-                Err(TrySendError::Full(w)) => {
+            w = input.recv() => match worker.offer(w) {
+                Offered::Queued => {}
+                Offered::Displaced(old) => {
                     dropped.with_label_values(&["behind"]).inc();
-                    tracing::warn!("The inspector is behind: window {} dropped.", w.window);
+                    tracing::warn!("The inspector is behind: the older window {} dropped for a newer one.", old.window);
                 }
-                Err(TrySendError::Disconnected(_)) => {
+                Offered::Gone(_) => {
                     svc.health.set_problem("the analysis worker stopped");
                     anyhow::bail!("the analysis worker stopped: no window can be judged");
                 }
             },
-            Some(j) = done_rx.recv() => {
-                deadline.record(j.window.window, std::time::Duration::from_secs_f64(j.elapsed_ms * 1e-3));
+            Some(d) = done_rx.recv() => {
+                deadline.record(d.id, d.elapsed);
+                let elapsed_ms = d.elapsed.as_secs_f64() * 1e3;
+                let j = match d.result {
+                    Ok(j) => j,
+                    Err(panic) => {
+                        dropped.with_label_values(&["failed"]).inc();
+                        tracing::warn!("Window {} was not judged: the analysis panicked: {panic}", d.id);
+                        continue;
+                    }
+                };
                 let verdict = match j.verdict {
                     Ok(Some(v)) => v,
                     Ok(None) => {
@@ -192,7 +205,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                             plane: [0.0; 4],
                             layer: 0,
                             model_version: model_version.clone(),
-                            identify_ms: j.elapsed_ms as f32,
+                            identify_ms: elapsed_ms as f32,
                             surface_points: 0,
                         };
                         out.put(&report).await?;
@@ -207,7 +220,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                 };
                 let mut verdict = verdict;
                 if let Some(edge) = &j.window.leading_edge {
-                    analysis::mark_truncated(&mut verdict.defects, edge, TRUNCATION_MARGIN_MM);
+                    layerguard_inspect::mark_truncated(&mut verdict.defects, edge, TRUNCATION_MARGIN_MM);
                 }
                 let plane = verdict.identification.plane;
                 let layer_no = layer_number(&plane, j.window.substrate, thickness);
@@ -224,12 +237,12 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                     plane: plane.coefficients(),
                     layer: layer_no,
                     model_version: verdict.model_version,
-                    identify_ms: j.elapsed_ms as f32,
+                    identify_ms: elapsed_ms as f32,
                     surface_points: u32::try_from(j.window.counts.segmented).unwrap_or(u32::MAX),
                 };
                 out.put(&report).await?;
                 reports.with_label_values(&[report.class.name()]).inc();
-                identify_time.observe(j.elapsed_ms * 1e-3);
+                identify_time.observe(elapsed_ms * 1e-3);
                 latency.observe(now_ns().saturating_sub(report.header.stamp_ns) as f64 * 1e-9);
                 if report.class != layerguard_wire::msg::DefectClass::None {
                     tracing::info!(
@@ -240,8 +253,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
             }
         }
     }
-    drop(work_tx);
-    let _ = tokio::task::spawn_blocking(move || worker.join()).await;
+    worker.join().await;
     Ok(())
 }
 
@@ -256,63 +268,4 @@ fn layer_number(top: &Plane, substrate: Option<[f64; 4]>, thickness: f64) -> u32
         None => origin_on_top.z,
     };
     (height / thickness).round().clamp(0.0, f64::from(u32::MAX)) as u32
-}
-
-fn spawn_worker(
-    analyzer: Analyzer,
-    capacity: usize,
-    done: mpsc::UnboundedSender<Judged>,
-) -> std::io::Result<(SyncSender<SegmentedWindow>, std::thread::JoinHandle<()>)> {
-    let (tx, rx) = sync_channel::<SegmentedWindow>(capacity.max(1));
-    let handle = std::thread::Builder::new()
-        .name("inspector-worker".into())
-        .spawn(move || {
-            for window in rx {
-                let t = std::time::Instant::now();
-                // A panic in the analysis (a bug some window finds) loses that window,
-                // counted as failed, and not the worker.
-                let verdict = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    if window.points.is_empty() {
-                        return Ok(None);
-                    }
-                    points::unpack_xyz(&window.points)
-                        .map_err(|e| e.to_string())
-                        .and_then(|pts| {
-                            let plane = Plane::try_from(window.plane).ok();
-                            analyzer
-                                .analyze(&pts, plane)
-                                .map(Some)
-                                .map_err(|e| e.to_string())
-                        })
-                }))
-                .unwrap_or_else(|p| {
-                    Err(format!(
-                        "the analysis panicked: {}",
-                        layerguard_runtime::service::panic_message(&*p)
-                    ))
-                });
-                let judged = Judged {
-                    window,
-                    verdict,
-                    elapsed_ms: t.elapsed().as_secs_f64() * 1e3,
-                };
-                if done.send(judged).is_err() {
-                    return;
-                }
-            }
-        })?;
-    Ok((tx, handle))
-}
-
-#[cfg(test)]
-mod config_file_tests {
-    use super::*;
-
-    #[test]
-    fn the_shipped_config_file_parses() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../deploy/config/inspector.toml");
-        let cfg: Config = layerguard_runtime::load_toml(Some(&path)).expect("deploy config parses");
-        assert_eq!(cfg.runtime.cell, "cell-1");
-    }
 }

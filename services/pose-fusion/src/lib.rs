@@ -17,8 +17,9 @@ pub mod fuse;
 use std::time::Duration;
 
 use layerguard_runtime::net::Flow;
-use layerguard_runtime::{HasRuntime, Inbox, Outbox, RuntimeConfig, Service};
-use layerguard_wire::msg::{CloudChunk, Profile, RobotState};
+use layerguard_runtime::{HasRuntime, RuntimeConfig, Service};
+use layerguard_wire::keys;
+use layerguard_wire::msg::CloudChunk;
 use layerguard_wire::{now_ns, points};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
@@ -98,19 +99,9 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         &[],
     )?;
 
-    let mut states =
-        Inbox::<RobotState>::declare(&svc.session, svc.cell.robot_state(), 4096, m, "robot_state")
-            .await?;
-    let mut profiles =
-        Inbox::<Profile>::declare(&svc.session, svc.cell.profile(), 8192, m, "profile").await?;
-    let mut out = Outbox::<CloudChunk>::declare(
-        &svc.session,
-        svc.cell.cloud_workpiece(),
-        Flow::Data,
-        m,
-        "cloud_workpiece",
-    )
-    .await?;
+    let mut states = svc.inbox(keys::ROBOT_STATE, 4096).await?;
+    let mut profiles = svc.inbox(keys::PROFILE, 8192).await?;
+    let mut out = svc.outbox(keys::CLOUD_WORKPIECE, Flow::Data).await?;
     let mut tick = tokio::time::interval(Duration::from_millis(5));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     svc.health.set_problem("no robot state yet");
@@ -159,17 +150,4 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         }
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod config_file_tests {
-    use super::*;
-
-    #[test]
-    fn the_shipped_config_file_parses() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../deploy/config/pose-fusion.toml");
-        let cfg: Config = layerguard_runtime::load_toml(Some(&path)).expect("deploy config parses");
-        assert_eq!(cfg.runtime.cell, "cell-1");
-    }
 }

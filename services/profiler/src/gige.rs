@@ -19,9 +19,11 @@
 //!    against the layout, 50 stream buffers, AcquisitionStart.
 //!
 //! Unlike the SDK, packet resend stays on (aravis's default): a lost packet is asked for
-//! again, and the frame completes. What cannot be recovered is counted: frames that
-//! arrive incomplete (`buffers_dropped_total{reason="incomplete"}`) and aravis's own
-//! counters of resend requests, re-sent and missing packets. A container frame is split
+//! again, and the frame completes. What cannot be recovered is counted: frames whose
+//! packets came later than aravis's frame retention (`buffers_dropped_total{reason="late"}`,
+//! the status TIMEOUT), frames closed with any other fault (`reason="incomplete"`: missing
+//! packets, a wrong packet id, a size mismatch), and aravis's own counters of resend
+//! requests, re-sent and missing packets. A container frame is split
 //! into its rows: one [`RawBuffer`] per profile, each decoded by the capture core.
 //!
 //! All of aravis lives on one thread of its own (its objects are not `Send`); buffers
@@ -309,8 +311,8 @@ fn session(
 
     let mut last_report = Instant::now();
     let mut last_buffer = Instant::now();
-    let mut reported = [0u64; 4];
-    let mut incomplete = 0u64;
+    let mut reported = [0u64; 5];
+    let (mut late, mut incomplete) = (0u64, 0u64);
     let outcome = loop {
         if stop.load(Ordering::Relaxed) {
             break Ok(());
@@ -335,7 +337,13 @@ fn session(
                     break Ok(());
                 }
             } else {
-                incomplete += 1;
+                let st = buffer.status();
+                if st == BufferStatus::Timeout {
+                    late += 1;
+                } else {
+                    incomplete += 1;
+                }
+                tracing::debug!("A frame was dropped: {st:?}.");
             }
             stream.push_buffer(buffer);
         } else if last_buffer.elapsed() > Duration::from_secs(1) {
@@ -355,6 +363,7 @@ fn session(
                 stream.info_uint64_by_name("n_resent_packets"),
                 stream.info_uint64_by_name("n_missing_packets"),
                 incomplete,
+                late,
             ];
             let d: Vec<u64> = now
                 .iter()
@@ -368,6 +377,7 @@ fn session(
                     resent_packets: d[1],
                     missing_packets: d[2],
                     incomplete_frames: d[3],
+                    late_frames: d[4],
                 });
                 if tx.blocking_send(t).is_err() {
                     break Ok(());
@@ -385,8 +395,10 @@ pub struct TransportCounts {
     pub resend_requests: u64,
     pub resent_packets: u64,
     pub missing_packets: u64,
-    /// Frames that arrived incomplete and were dropped.
+    /// Frames closed with missing packets or another fault, dropped.
     pub incomplete_frames: u64,
+    /// Frames whose packets came after aravis's frame retention, dropped.
+    pub late_frames: u64,
 }
 
 /// Calls `f` with the bytes aravis received into `buffer`.

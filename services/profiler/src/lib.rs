@@ -24,8 +24,9 @@ use std::time::Duration;
 
 use anyhow::Context;
 use layerguard_runtime::net::Flow;
-use layerguard_runtime::{HasRuntime, Outbox, RuntimeConfig, Service};
+use layerguard_runtime::{HasRuntime, RuntimeConfig, Service};
 use layerguard_scancontrol::{ClockParams, CounterStep, RecordingWriter, Transmission};
+use layerguard_wire::keys;
 use layerguard_wire::msg::Profile;
 use layerguard_wire::{now_ns, points};
 use serde::Deserialize;
@@ -273,7 +274,7 @@ async fn capture<S: Sensor + 'static>(
         "Points per profile the sensor is set to.",
     )?;
     let connected = m.gauge("sensor_connected", "1 while the sensor streams.")?;
-    for r in ["garbled", "no_layout", "incomplete"] {
+    for r in ["garbled", "no_layout", "incomplete", "late"] {
         dropped.with_label_values(&[r]);
     }
     let gvsp = m.counter_vec(
@@ -284,9 +285,7 @@ async fn capture<S: Sensor + 'static>(
     for k in ["resend_requested", "resent", "missing"] {
         gvsp.with_label_values(&[k]);
     }
-    let mut out =
-        Outbox::<Profile>::declare(&svc.session, svc.cell.profile(), Flow::Data, m, "profile")
-            .await?;
+    let mut out = svc.outbox(keys::PROFILE, Flow::Data).await?;
     let clock = ClockParams::default();
     let mut cap: Option<Capture> = None;
     let mut recorder: Option<RecordingWriter<std::io::BufWriter<std::fs::File>>> = None;
@@ -348,6 +347,7 @@ async fn capture<S: Sensor + 'static>(
                     gvsp.with_label_values(&["resent"]).inc_by(t.resent_packets);
                     gvsp.with_label_values(&["missing"]).inc_by(t.missing_packets);
                     dropped.with_label_values(&["incomplete"]).inc_by(t.incomplete_frames);
+                    dropped.with_label_values(&["late"]).inc_by(t.late_frames);
                 }
                 SensorEvent::End => {
                     tracing::info!("The recording ended after {} profiles.", profiles.get());
@@ -398,17 +398,4 @@ async fn capture<S: Sensor + 'static>(
         r.finish()?;
     }
     outcome
-}
-
-#[cfg(test)]
-mod config_file_tests {
-    use super::*;
-
-    #[test]
-    fn the_shipped_config_file_parses() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../deploy/config/profiler.toml");
-        let cfg: Config = layerguard_runtime::load_toml(Some(&path)).expect("deploy config parses");
-        assert_eq!(cfg.sensor.source, Source::Gige);
-    }
 }

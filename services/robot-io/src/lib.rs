@@ -7,38 +7,45 @@
 //! (`layerguard_wire::msg::SafeCommand`): nothing on Zenoh can switch the laser on or resume.
 //!
 //! Layout:
+//! - [`core`]: the synchronous core: logger samples, commands, their outcomes, liveliness
+//!   and ticks in; states, replies, commands to queue and fail-safe pauses out.
 //! - [`driver`]: the two driver traits and the OpenLMD/open_abb implementation.
 //! - [`io_map`]: the commands each safe action sends, checked safe at start.
 //! - [`state`]: motion and laser state derived from frames and acknowledged commands.
-//! - [`run`]: the service. The state stream reconnects with backoff; a gap is logged and
+//! - [`run`]: the service's I/O around the core. The state stream reconnects with backoff; a gap is logged and
 //!   measured (`state_gap_seconds`), and no pose is published while the stream is down, so
 //!   nothing downstream ever sees a guessed pose. No sample for longer than
 //!   `controller.stale_after_ms` turns `/health` unhealthy. Commands run on their own task
 //!   so a slow controller never holds up the state stream.
 
+pub mod core;
 pub mod driver;
 pub mod io_map;
 pub mod state;
 pub mod watchdog;
 
-use std::collections::VecDeque;
 use std::time::Duration;
 
 use anyhow::Context;
 use layerguard_abb::LoggerFormat;
 use layerguard_abb::client::{Backoff, ClientOptions};
-use layerguard_geometry::{Cell, Joints, PositionerAxes};
+use layerguard_geometry::{CellModel, PositionerAxes};
 use layerguard_runtime::net::Flow;
-use layerguard_runtime::{HasRuntime, Inbox, LivelinessWatch, Outbox, RuntimeConfig, Service};
-use layerguard_wire::msg::{CommandReply, Pose, RobotCommand, RobotState, SafeCommand};
+use layerguard_runtime::{
+    HasRuntime, Health, LivelinessWatch, Metrics, Outbox, RuntimeConfig, Service,
+};
+use layerguard_wire::keys;
+use layerguard_wire::msg::{CommandReply, Motion, RobotCommand, RobotState};
 use layerguard_wire::now_ns;
 use serde::Deserialize;
 use tokio::sync::mpsc;
 
-use driver::{AbbCommands, AbbState, CommandSink, StateEvent, StateSource, Step};
+use driver::{AbbCommands, AbbState, CommandSink, StateEvent, StateSource};
 use io_map::{IoMap, IoMapConfig};
-use state::RobotView;
-use watchdog::{FailSafeConfig, Watchdog};
+use prometheus::{Histogram, IntCounter, IntCounterVec, IntGauge};
+use watchdog::FailSafeConfig;
+
+pub use crate::core::{Action, Commands, Core, CoreConfig, Executed, Sample, steps};
 
 /// Service name.
 pub const NAME: &str = "robot-io";
@@ -197,8 +204,8 @@ pub struct Config {
     /// The commands of each safe action (default: the stock OpenLMD map).
     pub io_map: IoMapConfig,
     /// Robot, positioner, work object and tool: `T_T^W` is computed from the joints with it.
-    /// Default [`Cell::beam_down`], the simulated cell's.
-    pub cell: Cell,
+    /// Default [`CellModel::beam_down`], the simulated cell's.
+    pub cell: CellModel,
     /// The edge box's own fail-safe pause.
     pub fail_safe: FailSafeConfig,
 }
@@ -210,7 +217,7 @@ impl Default for Config {
             controller: ControllerConfig::default(),
             io: IoConfig::default(),
             io_map: IoMapConfig::default(),
-            cell: Cell::beam_down(),
+            cell: CellModel::beam_down(),
             fail_safe: FailSafeConfig::default(),
         }
     }
@@ -231,27 +238,86 @@ impl HasRuntime for Config {
     }
 }
 
-/// The steps of a command, in order.
-pub fn steps(command: SafeCommand) -> &'static [Step] {
-    match command {
-        SafeCommand::LaserPowerZero => &[Step::LaserPowerZero],
-        SafeCommand::LaserOff => &[Step::LaserOff],
-        SafeCommand::StopMotion => &[Step::StopMotion],
-        SafeCommand::Pause => &[Step::LaserPowerZero, Step::LaserOff, Step::StopMotion],
+/// The metrics of robot-io.
+struct Meters {
+    samples: IntCounter,
+    dropped: IntCounterVec,
+    reconnects: IntCounter,
+    disconnects: IntCounter,
+    gaps: Histogram,
+    stale: IntGauge,
+    commands: IntCounterVec,
+    command_time: Histogram,
+    moving: IntGauge,
+    laser_on: IntGauge,
+    fail_safe_pauses: IntCounter,
+}
+
+impl Meters {
+    fn new(m: &Metrics) -> anyhow::Result<Self> {
+        let dropped = m.counter_vec(
+            "state_rejected_total",
+            "State frames not published, by reason.",
+            &["reason"],
+        )?;
+        for r in ["bad_joints", "no_pose"] {
+            dropped.with_label_values(&[r]);
+        }
+        Ok(Self {
+            samples: m.counter("state_samples_total", "State samples published.")?,
+            dropped,
+            reconnects: m.counter(
+                "logger_connections_total",
+                "Connections made to the controller's logger.",
+            )?,
+            disconnects: m.counter(
+                "logger_disconnects_total",
+                "Logger connections lost or refused.",
+            )?,
+            gaps: m.histogram(
+                "state_gap_seconds",
+                "Gaps in the state stream longer than two logger periods.",
+                &[0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0],
+            )?,
+            stale: m.gauge(
+                "state_stale",
+                "1 while no state sample arrived within stale_after_ms.",
+            )?,
+            commands: m.counter_vec(
+                "commands_total",
+                "Commands executed, by command and result.",
+                &["command", "result"],
+            )?,
+            command_time: m.histogram(
+                "command_seconds",
+                "From a command's arrival to its reply.",
+                &[],
+            )?,
+            moving: m.gauge("moving", "1 while the robot moves.")?,
+            laser_on: m.gauge("laser_on", "Laser-on output as robot-io knows it.")?,
+            fail_safe_pauses: m.counter(
+                "failsafe_pauses_total",
+                "Pauses robot-io made on its own: the analysis side was gone.",
+            )?,
+        })
     }
 }
 
-/// A command's outcome from the command task.
-struct Executed {
-    command: RobotCommand,
-    acked: Vec<Step>,
-    ok: bool,
-    detail: String,
-    done_ns: u64,
+/// The core's settings from the service config.
+fn core_config(cfg: &Config) -> anyhow::Result<CoreConfig> {
+    let c = &cfg.controller;
+    Ok(CoreConfig {
+        cell: cfg.cell.clone(),
+        logger_format: c.logger_format,
+        fixed_axes: PositionerAxes::from_degrees(c.positioner_deg[0], c.positioner_deg[1])?,
+        stale_after_ns: c.stale_after_ms * 1_000_000,
+        nominal_laser_power: cfg.io.nominal_laser_power,
+        fail_safe: cfg.fail_safe.clone(),
+    })
 }
 
-/// Runs the service until shutdown.
-pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
+/// The controller's two connections from the service config.
+fn controller(cfg: &Config) -> anyhow::Result<(AbbState, AbbCommands)> {
     let c = &cfg.controller;
     let io_map = IoMap::new(&cfg.io_map, &cfg.io).context("the IO map is refused")?;
     for (action, commands) in [
@@ -273,7 +339,7 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         connect_timeout: Duration::from_millis(c.connect_timeout_ms),
         reply_timeout: Duration::from_millis(c.reply_timeout_ms),
     };
-    let mut source = AbbState::new(
+    let source = AbbState::new(
         format!("{}:{}", c.address, c.logger_port),
         c.logger_format,
         backoff,
@@ -281,80 +347,122 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         Duration::from_millis(c.logger_silence_ms),
     );
     let sink = AbbCommands::new(format!("{}:{}", c.address, c.command_port), options, io_map);
-    let fixed_axes = PositionerAxes::from_degrees(c.positioner_deg[0], c.positioner_deg[1])?;
-    let stale_after = Duration::from_millis(c.stale_after_ms);
+    Ok((source, sink))
+}
 
-    let m = &svc.metrics;
-    let samples = m.counter("state_samples_total", "State samples published.")?;
-    let bad = m.counter_vec(
-        "state_rejected_total",
-        "State frames not published, by reason.",
-        &["reason"],
-    )?;
-    let reconnects = m.counter(
-        "logger_connections_total",
-        "Connections made to the controller's logger.",
-    )?;
-    let disconnects = m.counter(
-        "logger_disconnects_total",
-        "Logger connections lost or refused.",
-    )?;
-    let gap_hist = m.histogram(
-        "state_gap_seconds",
-        "Gaps in the state stream longer than two logger periods.",
-        &[0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0],
-    )?;
-    let stale = m.gauge(
-        "state_stale",
-        "1 while no state sample arrived within stale_after_ms.",
-    )?;
-    let commands = m.counter_vec(
-        "commands_total",
-        "Commands executed, by command and result.",
-        &["command", "result"],
-    )?;
-    let command_time = m.histogram(
-        "command_seconds",
-        "From a command's arrival to its reply.",
-        &[],
-    )?;
-    let motion_gauge = m.gauge("moving", "1 while the robot moves.")?;
-    let laser_gauge = m.gauge("laser_on", "Laser-on output as robot-io knows it.")?;
-    for r in ["bad_joints", "no_pose"] {
-        bad.with_label_values(&[r]);
+/// Where the core's actions go.
+struct Io {
+    states: Outbox<RobotState>,
+    replies: Outbox<CommandReply>,
+    commands: mpsc::Sender<RobotCommand>,
+    meters: Meters,
+    health: Health,
+}
+
+impl Io {
+    /// Carries out one action of the core.
+    async fn perform(&mut self, action: Action, core: &mut Core) -> anyhow::Result<()> {
+        match action {
+            Action::Publish(mut msg) => {
+                msg.header = self.states.header(msg.header.stamp_ns);
+                self.states.put(&msg).await?;
+                self.meters.samples.inc();
+                self.meters
+                    .moving
+                    .set(i64::from(msg.motion == Motion::Moving));
+                self.meters.laser_on.set(i64::from(msg.laser_on));
+                self.meters.stale.set(0);
+                self.health.set_ok();
+            }
+            Action::Drop { reason, why } => {
+                self.meters.dropped.with_label_values(&[reason]).inc();
+                if let Some(why) = why {
+                    tracing::warn!("Dropped a logger frame: {why}.");
+                }
+            }
+            Action::Gap { seconds, stale } => {
+                self.meters.gaps.observe(seconds);
+                if stale {
+                    tracing::warn!(
+                        "Robot state resumed after a gap of {:.0} ms.",
+                        seconds * 1e3
+                    );
+                }
+            }
+            Action::Execute(cmd) => {
+                if self.commands.try_send(cmd).is_err() {
+                    tracing::error!(
+                        "Too many commands waiting for the controller; one was not executed."
+                    );
+                }
+            }
+            Action::FailSafe(cmd) => {
+                self.meters.fail_safe_pauses.inc();
+                tracing::error!("Pausing the robot: {}.", cmd.reason);
+                match self.commands.try_send(cmd) {
+                    Ok(()) => {}
+                    Err(mpsc::error::TrySendError::Full(cmd)) => {
+                        tracing::error!(
+                            "The fail-safe pause waits: the command queue is full; retrying at the next tick."
+                        );
+                        core.fail_safe_not_queued(cmd);
+                    }
+                    Err(mpsc::error::TrySendError::Closed(_)) => {
+                        tracing::error!(
+                            "The fail-safe pause could not be queued: the command task has stopped."
+                        );
+                    }
+                }
+            }
+            Action::Reply {
+                mut reply,
+                command,
+                seconds,
+            } => {
+                let result = if reply.ok { "ok" } else { "failed" };
+                self.meters
+                    .commands
+                    .with_label_values(&[command, result])
+                    .inc();
+                self.meters.command_time.observe(seconds);
+                if reply.ok {
+                    tracing::warn!(
+                        "{command} (command {}) done: {}.",
+                        reply.command_id,
+                        reply.detail
+                    );
+                } else {
+                    tracing::error!(
+                        "{command} (command {}) failed: {}.",
+                        reply.command_id,
+                        reply.detail
+                    );
+                }
+                reply.header = self.replies.header(reply.header.stamp_ns);
+                self.replies.put(&reply).await?;
+            }
+            Action::Stale(problem) => {
+                self.meters.stale.set(1);
+                self.health.set_problem(problem);
+            }
+        }
+        Ok(())
     }
+}
 
-    let mut inbox = Inbox::<RobotCommand>::declare(
-        &svc.session,
-        svc.cell.robot_command(),
-        64,
-        m,
-        "robot_command",
-    )
-    .await?;
-    let mut states = Outbox::<RobotState>::declare(
-        &svc.session,
-        svc.cell.robot_state(),
-        Flow::Data,
-        m,
-        "robot_state",
-    )
-    .await?;
-    let mut replies = Outbox::<CommandReply>::declare(
-        &svc.session,
-        svc.cell.robot_reply(),
-        Flow::Control,
-        m,
-        "robot_reply",
-    )
-    .await?;
-
+/// Runs the service until shutdown: the I/O around [`Core`].
+pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
+    let (mut source, sink) = controller(&cfg)?;
+    let mut inbox = svc.inbox(keys::ROBOT_COMMAND, 64).await?;
+    let mut liveliness = LivelinessWatch::declare(&svc.session, &svc.cell).await?;
+    if !cfg.fail_safe.enabled {
+        tracing::warn!(
+            "The fail-safe is off ([fail_safe] enabled = false): a cut link to the analysis side does not pause the robot."
+        );
+    }
     let (cmd_tx, cmd_rx) = mpsc::channel::<RobotCommand>(64);
-    // A fail-safe pause not yet queued (the queue was full).
-    let mut failsafe_waiting: Option<RobotCommand> = None;
-    let mut failsafe_told = false;
     let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Executed>();
-    let keep_alive = Duration::from_millis(c.keep_alive_ms);
+    let keep_alive = Duration::from_millis(cfg.controller.keep_alive_ms);
     let mut command_task = tokio::spawn(command_loop(
         sink,
         cmd_rx,
@@ -362,28 +470,19 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         keep_alive,
         svc.shutdown.clone(),
     ));
-
-    let failsafe_pauses = m.counter(
-        "failsafe_pauses_total",
-        "Pauses robot-io made on its own: the analysis side was gone.",
-    )?;
-    let mut liveliness = LivelinessWatch::declare(&svc.session, &svc.cell).await?;
-    if !cfg.fail_safe.enabled {
-        tracing::warn!(
-            "The fail-safe is off ([fail_safe] enabled = false): a cut link to the analysis side does not pause the robot."
-        );
-    }
-    let mut watchdog = Watchdog::new(cfg.fail_safe.clone(), now_ns());
-
-    let mut view = RobotView::new(cfg.io.nominal_laser_power);
-    let mut last_sample: Option<u64> = None;
-    let mut last_joints = Joints::ZERO;
-    let mut stale_tick = tokio::time::interval(Duration::from_millis(20));
-    stale_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut io = Io {
+        states: svc.outbox(keys::ROBOT_STATE, Flow::Data).await?,
+        replies: svc.outbox(keys::ROBOT_REPLY, Flow::Control).await?,
+        commands: cmd_tx,
+        meters: Meters::new(&svc.metrics)?,
+        health: svc.health.clone(),
+    };
+    let mut core = Core::new(core_config(&cfg)?, now_ns());
+    let mut tick = tokio::time::interval(Duration::from_millis(20));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     svc.health.set_problem("no robot state yet");
-
     loop {
-        tokio::select! {
+        let actions = tokio::select! {
             _ = svc.shutdown.wait() => break,
             // The command task ends only at shutdown. Before it, it died (a panic): no
             // pause can reach the controller any more, so robot-io must not go on looking
@@ -393,168 +492,45 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                 if svc.shutdown.is_triggered() {
                     return Ok(());
                 }
-                let why = match ended {
-                    Ok(()) => "it returned".to_owned(),
-                    Err(e) => e.to_string(),
-                };
+                let why = ended.map_or_else(|e| e.to_string(), |()| "it returned".to_owned());
                 let problem = format!("the command task stopped ({why}): no pause can reach the controller");
                 svc.health.set_problem(problem.clone());
                 anyhow::bail!(problem);
             }
             ev = source.next() => match ev {
                 StateEvent::Connected(peer) => {
-                    reconnects.inc();
+                    io.meters.reconnects.inc();
                     tracing::info!("Connected to the controller's logger at {peer}.");
+                    continue;
                 }
                 StateEvent::Disconnected(why) => {
-                    disconnects.inc();
+                    io.meters.disconnects.inc();
                     tracing::warn!("Robot state stream down: {why}.");
+                    continue;
                 }
-                StateEvent::Skipped(bytes) => tracing::warn!("Skipped logger bytes to resynchronise: {bytes}."),
+                StateEvent::Skipped(bytes) => {
+                    tracing::warn!("Skipped logger bytes to resynchronise: {bytes}.");
+                    continue;
+                }
                 StateEvent::Sample { received_ns, joints_deg, positioner_deg, tcp } => {
-                    if let Some(prev) = last_sample {
-                        let gap = received_ns.saturating_sub(prev);
-                        if gap > 2 * 20_000_000 {
-                            gap_hist.observe(gap as f64 * 1e-9);
-                        }
-                        if gap > stale_after.as_nanos() as u64 {
-                            tracing::warn!("Robot state resumed after a gap of {} ms.", gap / 1_000_000);
-                        }
-                    }
-                    if let Some(j) = joints_deg {
-                        match Joints::from_degrees(j) {
-                            Ok(joints) => last_joints = joints,
-                            Err(e) => {
-                                bad.with_label_values(&["bad_joints"]).inc();
-                                tracing::warn!("Dropped a logger frame: {e}.");
-                                continue;
-                            }
-                        }
-                        view.push_joints(last_joints.0);
-                    }
-                    let axes = match positioner_deg.map(|[b, c]| PositionerAxes::from_degrees(b, c)) {
-                        Some(Ok(a)) => a,
-                        Some(Err(e)) => {
-                            bad.with_label_values(&["bad_joints"]).inc();
-                            tracing::warn!("Dropped a logger frame: {e}.");
-                            continue;
-                        }
-                        None => fixed_axes,
-                    };
-                    // The open_abb text logger alternates pose and joints frames: publish on
-                    // the pose frames, carrying the latest joints.
-                    let pose = match (tcp, joints_deg.is_some(), cfg.controller.logger_format) {
-                        (Some(p), _, _) => p,
-                        (None, true, LoggerFormat::Raw) => cfg.cell.tcp_in_workpiece(&last_joints, &axes),
-                        _ => {
-                            bad.with_label_values(&["no_pose"]).inc();
-                            continue;
-                        }
-                    };
-                    last_sample = Some(received_ns);
-                    let positioner = positioner_deg.map(|_| [axes.tilt, axes.turn]);
-                    let msg = RobotState {
-                        header: states.header(received_ns),
-                        joints: last_joints.0,
-                        positioner,
-                        tcp: Pose::from(&pose),
-                        motion: view.motion(),
-                        laser_on: view.laser_on(),
-                        laser_power: view.laser_power(),
-                    };
-                    states.put(&msg).await?;
-                    samples.inc();
-                    motion_gauge.set(i64::from(msg.motion == layerguard_wire::msg::Motion::Moving));
-                    laser_gauge.set(i64::from(msg.laser_on));
-                    stale.set(0);
-                    svc.health.set_ok();
+                    core.on_sample(&Sample { received_ns, joints_deg, positioner_deg, tcp })
                 }
             },
-            cmd = inbox.recv() => {
-                if cmd_tx.try_send(cmd).is_err() {
-                    tracing::error!("Too many commands waiting for the controller; one was not executed.");
-                }
+            cmd = inbox.recv() => core.on_command(cmd),
+            Some(done) = done_rx.recv() => core.on_executed(done),
+            Some((service, alive)) = liveliness.changes.recv() => {
+                core.on_liveliness(&service, alive, now_ns());
+                continue;
             }
-            Some(done) = done_rx.recv() => {
-                for step in &done.acked {
-                    match step {
-                        Step::LaserPowerZero => view.power_zeroed(),
-                        Step::LaserOff => view.laser_switched_off(),
-                        Step::StopMotion => view.motion_stopped(),
-                    }
-                }
-                let label = format!("{:?}", done.command.command).to_lowercase();
-                commands.with_label_values(&[label.as_str(), if done.ok { "ok" } else { "failed" }]).inc();
-                command_time.observe(done.done_ns.saturating_sub(done.command.header.stamp_ns) as f64 * 1e-9);
-                let reply = CommandReply {
-                    header: replies.header(done.done_ns),
-                    command_id: done.command.id,
-                    requester: done.command.requester.clone(),
-                    ok: done.ok,
-                    detail: done.detail,
-                };
-                if done.ok {
-                    tracing::warn!("{:?} (command {}) done: {}.", done.command.command, done.command.id, reply.detail);
-                } else {
-                    tracing::error!("{:?} (command {}) failed: {}.", done.command.command, done.command.id, reply.detail);
-                }
-                replies.put(&reply).await?;
-            }
-            Some((service, alive)) = liveliness.changes.recv() => watchdog.on_liveliness(&service, alive, now_ns()),
-            _ = stale_tick.tick() => {
-                if let Some(reason) = watchdog.check(now_ns(), view.laser_on()) {
-                    failsafe_pauses.inc();
-                    tracing::error!("Pausing the robot: {reason}.");
-                    let now = now_ns();
-                    let cmd = RobotCommand {
-                        header: layerguard_wire::msg::Header { stamp_ns: now, seq: 0 },
-                        id: now,
-                        requester: format!("{NAME} fail-safe"),
-                        command: SafeCommand::Pause,
-                        reason,
-                    };
-                    failsafe_waiting = Some(cmd);
-                }
-                // Queued before anything else can take its place; retried every tick while
-                // the command queue is full (the watchdog fires once per outage).
-                if let Some(cmd) = failsafe_waiting.take() {
-                    match cmd_tx.try_send(cmd) {
-                        Ok(()) => failsafe_told = false,
-                        Err(mpsc::error::TrySendError::Full(cmd)) => {
-                            if !failsafe_told {
-                                tracing::error!("The fail-safe pause waits: the command queue is full; retrying every tick.");
-                                failsafe_told = true;
-                            }
-                            failsafe_waiting = Some(cmd);
-                        }
-                        Err(mpsc::error::TrySendError::Closed(_)) => {
-                            tracing::error!("The fail-safe pause could not be queued: the command task has stopped.");
-                        }
-                    }
-                }
-                let silent = last_sample.is_none_or(|t| now_ns().saturating_sub(t) > stale_after.as_nanos() as u64);
-                if silent && last_sample.is_some() {
-                    stale.set(1);
-                    svc.health.set_problem(format!("robot state stale: no sample for more than {} ms", stale_after.as_millis()));
-                }
-            }
+            _ = tick.tick() => core.tick(now_ns()),
+        };
+        for action in actions {
+            io.perform(action, &mut core).await?;
         }
     }
-    drop(cmd_tx);
+    drop(io);
     let _ = command_task.await;
     Ok(())
-}
-
-/// How long a done command's reply answers its retries, ns.
-const DEDUP_TTL_NS: u64 = 10_000_000_000;
-
-/// A command done recently, by its key.
-struct Recent {
-    id: u64,
-    requester: String,
-    command: SafeCommand,
-    detail: String,
-    done_ns: u64,
 }
 
 /// Executes commands in order, keeping the command channel alive in between.
@@ -565,10 +541,7 @@ async fn command_loop<S: CommandSink>(
     keep_alive: Duration,
     shutdown: layerguard_runtime::Shutdown,
 ) {
-    // Replies of recent commands that succeeded: a retry of the same command (same id,
-    // requester and kind, within DEDUP_TTL_NS) is answered from here. A command of another
-    // kind never is: a spoofed stop with a pause's id cannot stand in for the pause.
-    let mut recent: VecDeque<Recent> = VecDeque::new();
+    let mut book = Commands::default();
     if let Err(e) = sink.keep_alive().await {
         tracing::warn!("The controller's command server is not reachable yet: {e}.");
     }
@@ -585,73 +558,23 @@ async fn command_loop<S: CommandSink>(
                 continue;
             }
         };
-        let now = now_ns();
-        recent.retain(|r| now.saturating_sub(r.done_ns) < DEDUP_TTL_NS);
-        if let Some(r) = recent
-            .iter()
-            .find(|r| r.id == cmd.id && r.requester == cmd.requester && r.command == cmd.command)
-        {
-            let detail = r.detail.clone();
-            let _ = done.send(Executed {
-                command: cmd,
-                acked: Vec::new(),
-                ok: true,
-                detail,
-                done_ns: now_ns(),
-            });
-            continue;
-        }
-        // Every step is tried even when one fails: each makes the cell safer on its own.
-        let mut acked = Vec::new();
-        let mut parts = Vec::new();
-        for &step in steps(cmd.command) {
-            match sink.execute(step).await {
-                Ok(text) => {
-                    acked.push(step);
-                    parts.push(text);
+        let executed = match book.answered(&cmd, now_ns()) {
+            Some(answer) => answer,
+            None => {
+                let mut results = Vec::new();
+                for &step in steps(cmd.command) {
+                    results.push((step, sink.execute(step).await.map_err(|e| e.to_string())));
                 }
-                Err(e) => parts.push(format!("{step:?}: {e}")),
+                book.outcome(cmd, results, now_ns())
             }
-        }
-        let ok = acked.len() == steps(cmd.command).len();
-        let detail = parts.join("; ");
-        if ok {
-            recent.push_back(Recent {
-                id: cmd.id,
-                requester: cmd.requester.clone(),
-                command: cmd.command,
-                detail: detail.clone(),
-                done_ns: now_ns(),
-            });
-            if recent.len() > 32 {
-                recent.pop_front();
-            }
-        }
-        let _ = done.send(Executed {
-            command: cmd,
-            acked,
-            ok,
-            detail,
-            done_ns: now_ns(),
-        });
+        };
+        let _ = done.send(executed);
     }
 }
 
 #[cfg(test)]
-mod config_file_tests {
+mod config_tests {
     use super::*;
-
-    #[test]
-    fn the_shipped_config_file_parses() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../deploy/config/robot-io.toml");
-        let cfg: Config = layerguard_runtime::load_toml(Some(&path)).expect("deploy config parses");
-        assert_eq!(cfg.runtime.cell, "cell-1");
-        // It spells out the stock map, which is the default.
-        assert_eq!(cfg.io_map, IoMapConfig::default());
-        assert_eq!(cfg.io.group_outputs, Config::default().io.group_outputs);
-        IoMap::new(&cfg.io_map, &cfg.io).expect("the shipped map is safe");
-    }
 
     #[test]
     fn zero_durations_and_bad_tables_are_refused_with_the_field() {

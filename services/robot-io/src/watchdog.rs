@@ -103,6 +103,11 @@ impl Watchdog {
         }
     }
 
+    /// Fires again at the next due check: the last pause was not carried out.
+    pub fn rearm(&mut self) {
+        self.fired = false;
+    }
+
     /// The reason for a fail-safe pause, when one is due now.
     pub fn check(&mut self, now_ns: u64, laser_on: bool) -> Option<String> {
         let s = 1e9;

@@ -1,5 +1,5 @@
-//! Benchmark of the cell kinematics: `Cell::tcp_in_workpiece` (robot-io runs it per robot
-//! sample) and `Cell::inverse` (the emulator runs it per motion step), on a layer raster
+//! Benchmark of the cell kinematics: `CellModel::tcp_in_workpiece` (robot-io runs it per robot
+//! sample) and `CellModel::inverse` (the emulator runs it per motion step), on a layer raster
 //! of the default cell.
 //!
 //! `cargo run --release -p layerguard-geometry --example bench_kinematics`
@@ -7,10 +7,10 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use layerguard_geometry::{Cell, Isometry3, Joints, PositionerAxes};
+use layerguard_geometry::{CellModel, Isometry3, Joints, PositionerAxes};
 
 fn main() {
-    let cell = Cell::default();
+    let cell = CellModel::default();
     let axes = PositionerAxes::ZERO;
     let targets: Vec<Isometry3<f64>> = (0..10_000)
         .map(|k| {

@@ -25,7 +25,7 @@
 //! a raster over the turntable is reachable that way). The tool is configurable: with a
 //! tool whose z axis points along the beam, the printing rotation is a half turn about x.
 //!
-//! The config form of a `Cell` (TOML or JSON; every field optional, a missing one keeps
+//! The config form of a `CellModel` (TOML or JSON; every field optional, a missing one keeps
 //! its default, an unknown one is an error):
 //!
 //! ```toml
@@ -52,7 +52,7 @@ const POSITIONER_YAW: f64 = 1.550718;
 /// Robot, positioner, work object and tool, all poses in mm.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct Cell {
+pub struct CellModel {
     /// The robot base in the world, `T_base^world`.
     #[serde(with = "crate::pose::record")]
     pub robot_base: Isometry3<f64>,
@@ -71,7 +71,7 @@ pub struct Cell {
     pub positioner: IrbpA,
 }
 
-impl Default for Cell {
+impl Default for CellModel {
     fn default() -> Self {
         Self {
             robot_base: Isometry3::translation(0.0, 0.0, 67.0),
@@ -90,8 +90,8 @@ impl Default for Cell {
     }
 }
 
-impl Cell {
-    /// The cell layerguard's tool paths are written for: [`Cell::default`] (the OpenLMD cell)
+impl CellModel {
+    /// The cell layerguard's tool paths are written for: [`CellModel::default`] (the OpenLMD cell)
     /// with the tool turned half a turn about its x axis, so that the TCP z axis points
     /// along the beam, down onto the part. The robot emulator and robot-io use it unless
     /// their config gives a `[cell]`.
@@ -148,7 +148,7 @@ mod tests {
 
     #[test]
     fn tcp_in_workpiece_composes_the_chain() {
-        let cell = Cell::default();
+        let cell = CellModel::default();
         let j = Joints([0.1, 0.4, -0.2, 0.3, 0.9, -0.5]);
         let axes = PositionerAxes {
             tilt: 0.2,
@@ -166,7 +166,7 @@ mod tests {
 
     #[test]
     fn defaults_put_the_workpiece_in_front_of_the_robot_axis_aligned() {
-        let cell = Cell::default();
+        let cell = CellModel::default();
         let w = cell.workpiece_in_world(&PositionerAxes::ZERO);
         let t = w.translation.vector;
         assert!(
@@ -179,7 +179,7 @@ mod tests {
 
     #[test]
     fn default_cell_reaches_a_layer_raster_with_the_beam_down() {
-        let cell = Cell::default();
+        let cell = CellModel::default();
         let mut seed = Joints::ZERO;
         // Start from a configuration found from the zero seed, then follow the raster as the
         // emulator will, seeding each point with the previous one.
@@ -222,7 +222,7 @@ mod tests {
 
     #[test]
     fn cell_inverse_round_trips_and_refuses_positioner_limits() {
-        let cell = Cell::default();
+        let cell = CellModel::default();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         for _ in 0..200 {
             let j = cell.robot.controller_joints([
@@ -254,25 +254,26 @@ mod tests {
 
     #[test]
     fn config_reads_partial_files_and_refuses_typos() {
-        let cell: Cell = toml::from_str(
+        let cell: CellModel = toml::from_str(
             "tool = { translation_mm = [0.0, 0.0, 300.0], quaternion_wxyz = [0.0, 1.0, 0.0, 0.0] }\n\
              [robot]\nj23_coupled = false\n",
         )
         .expect("parses");
         assert_eq!(cell.tool.translation.vector, Vector3::new(0.0, 0.0, 300.0));
         assert!(!cell.robot.j23_coupled);
-        assert_eq!(cell.positioner_base, Cell::default().positioner_base);
+        assert_eq!(cell.positioner_base, CellModel::default().positioner_base);
         assert!(
-            toml::from_str::<Cell>(
+            toml::from_str::<CellModel>(
                 "tcp = { translation_mm = [0.0, 0.0, 1.0], quaternion_wxyz = [1.0, 0.0, 0.0, 0.0] }"
             )
             .is_err()
         );
-        assert!(toml::from_str::<Cell>("[robot]\nj23 = true\n").is_err());
-        let written = toml::to_string(&Cell::default()).expect("writes");
-        let back: Cell = toml::from_str(&written).expect("reads back");
+        assert!(toml::from_str::<CellModel>("[robot]\nj23 = true\n").is_err());
+        let written = toml::to_string(&CellModel::default()).expect("writes");
+        let back: CellModel = toml::from_str(&written).expect("reads back");
         assert!(
-            (back.tool.translation.vector - Cell::default().tool.translation.vector).norm() < 1e-12
+            (back.tool.translation.vector - CellModel::default().tool.translation.vector).norm()
+                < 1e-12
         );
     }
 }

@@ -25,7 +25,7 @@ pub mod positioner;
 pub mod robot;
 
 pub use abb::{Joints, PositionerAxes, RapidPose};
-pub use cell::Cell;
+pub use cell::CellModel;
 pub use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 pub use plane::{Plane, PlaneError};
 pub use pose::PoseRecord;

@@ -15,6 +15,7 @@
 //! - [`http`]: the one small HTTP/1.x server of every endpoint (metrics, the alert inbox).
 //! - [`shutdown`]: the stop signal passed to every task.
 //! - [`service`]: [`service_main`] and the [`Service`] handle.
+//! - [`worker`]: the worker thread of a heavy stage, with its drop-oldest queue.
 
 pub mod config;
 pub mod http;
@@ -22,9 +23,11 @@ pub mod metrics;
 pub mod net;
 pub mod service;
 pub mod shutdown;
+pub mod worker;
 
 pub use config::{CommonArgs, HasRuntime, RuntimeConfig, ZenohConfig, load_toml};
 pub use metrics::{Deadline, Health, Metrics};
 pub use net::{Inbox, LivelinessWatch, Outbox, open_session};
 pub use service::{Service, service_main};
 pub use shutdown::Shutdown;
+pub use worker::{Done, Offered, Worker};

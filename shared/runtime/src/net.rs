@@ -13,7 +13,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use layerguard_wire::{Message, decode, encode, msg::Header};
+use layerguard_wire::{CellId, Message, Topic, decode, encode, msg::Header};
 use prometheus::IntCounter;
 use tokio::sync::Notify;
 use zenoh::bytes::ZBytes;
@@ -222,14 +222,17 @@ pub struct Inbox<M> {
 }
 
 impl<M: Message> Inbox<M> {
-    /// Subscribes to `key`; at most `capacity` messages wait. `topic` labels the metrics.
+    /// Subscribes to `topic` of `cell`; at most `capacity` messages wait. The metrics carry
+    /// the topic's label.
     pub async fn declare(
         session: &Session,
-        key: String,
+        cell: &CellId,
+        topic: Topic<M>,
         capacity: usize,
         metrics: &Metrics,
-        topic: &'static str,
     ) -> anyhow::Result<Self> {
+        let key = topic.key(cell);
+        let topic = topic.label();
         let queue = Arc::new(Queue {
             items: Mutex::new((VecDeque::with_capacity(capacity.min(4096)), 0)),
             capacity: capacity.max(1),
@@ -302,7 +305,7 @@ pub struct LivelinessWatch {
 
 impl LivelinessWatch {
     /// Watches `layerguard/<cell>/health/*`.
-    pub async fn declare(session: &Session, cell: &layerguard_wire::Cell) -> anyhow::Result<Self> {
+    pub async fn declare(session: &Session, cell: &CellId) -> anyhow::Result<Self> {
         let (tx, changes) = tokio::sync::mpsc::unbounded_channel();
         let c = cell.clone();
         let subscriber = session
@@ -344,14 +347,16 @@ pub struct Outbox<M> {
 }
 
 impl<M: Message> Outbox<M> {
-    /// Declares a publisher on `key`.
+    /// Declares a publisher on `topic` of `cell`.
     pub async fn declare(
         session: &Session,
-        key: String,
+        cell: &CellId,
+        topic: Topic<M>,
         flow: Flow,
         metrics: &Metrics,
-        topic: &'static str,
     ) -> anyhow::Result<Self> {
+        let key = topic.key(cell);
+        let topic = topic.label();
         let builder = session
             .declare_publisher(key.clone())
             .congestion_control(CongestionControl::Block);

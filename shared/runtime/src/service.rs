@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use clap::{Args, FromArgMatches};
-use layerguard_wire::Cell;
+use layerguard_wire::{CellId, Topic};
 use serde::de::DeserializeOwned;
 use zenoh::Session;
 
@@ -18,7 +18,7 @@ pub struct Service {
     /// Service name, e.g. `pose-fusion`.
     pub name: &'static str,
     /// The cell it serves.
-    pub cell: Cell,
+    pub cell: CellId,
     /// The open Zenoh session.
     pub session: Session,
     /// Its metrics registry (served on `/metrics`).
@@ -27,6 +27,26 @@ pub struct Service {
     pub health: Health,
     /// The stop signal.
     pub shutdown: Shutdown,
+}
+
+impl Service {
+    /// Its counted inbox on `topic` of its cell: at most `capacity` messages wait.
+    pub async fn inbox<M: layerguard_wire::Message>(
+        &self,
+        topic: Topic<M>,
+        capacity: usize,
+    ) -> anyhow::Result<net::Inbox<M>> {
+        net::Inbox::declare(&self.session, &self.cell, topic, capacity, &self.metrics).await
+    }
+
+    /// Its numbered publisher on `topic` of its cell.
+    pub async fn outbox<M: layerguard_wire::Message>(
+        &self,
+        topic: Topic<M>,
+        flow: net::Flow,
+    ) -> anyhow::Result<net::Outbox<M>> {
+        net::Outbox::declare(&self.session, &self.cell, topic, flow, &self.metrics).await
+    }
 }
 
 /// Starts logging with `RUST_LOG` (default `info,zenoh=warn`) on stderr.
@@ -76,7 +96,7 @@ where
         tracing::error!("Refusing to start: {}", error_chain(&e));
         return ExitCode::from(2);
     }
-    let cell = match Cell::new(&config.runtime_mut().cell) {
+    let cell = match CellId::new(&config.runtime_mut().cell) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e}");

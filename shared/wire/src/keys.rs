@@ -1,8 +1,75 @@
 //! Key expressions. Every key of layerguard is `layerguard/<cell>/<topic>`; the cell id is in
 //! every key so one analysis server can serve several cells. No key is built by hand
 //! anywhere else.
+//!
+//! A [`Topic`] names one stream of the data flow: its place under the cell, the label its
+//! metrics carry, and (as its type) the message it carries. The inboxes and publishers of
+//! `layerguard-runtime` take one, so a key, its label and its message type cannot disagree.
 
 use std::fmt;
+use std::marker::PhantomData;
+
+use crate::msg;
+
+/// One stream of the data flow, carrying messages `M`.
+pub struct Topic<M> {
+    path: &'static str,
+    label: &'static str,
+    _m: PhantomData<fn() -> M>,
+}
+
+impl<M> Clone for Topic<M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<M> Copy for Topic<M> {}
+
+impl<M> fmt::Debug for Topic<M> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Topic({})", self.path)
+    }
+}
+
+impl<M> Topic<M> {
+    const fn new(path: &'static str, label: &'static str) -> Self {
+        Self {
+            path,
+            label,
+            _m: PhantomData,
+        }
+    }
+
+    /// Its key in `cell`.
+    pub fn key(&self, cell: &CellId) -> String {
+        cell.key(self.path)
+    }
+
+    /// The `topic` label of its metrics.
+    pub fn label(&self) -> &'static str {
+        self.label
+    }
+}
+
+/// `robot/state`: [`msg::RobotState`] from robot-io.
+pub const ROBOT_STATE: Topic<msg::RobotState> = Topic::new("robot/state", "robot_state");
+/// `robot/command`: [`msg::RobotCommand`], safe commands only, from alerting.
+pub const ROBOT_COMMAND: Topic<msg::RobotCommand> = Topic::new("robot/command", "robot_command");
+/// `robot/reply`: [`msg::CommandReply`] from robot-io.
+pub const ROBOT_REPLY: Topic<msg::CommandReply> = Topic::new("robot/reply", "robot_reply");
+/// `profiler/profile`: [`msg::Profile`] in the sensor frame.
+pub const PROFILE: Topic<msg::Profile> = Topic::new("profiler/profile", "profile");
+/// `cloud/workpiece`: [`msg::CloudChunk`] in the workpiece frame.
+pub const CLOUD_WORKPIECE: Topic<msg::CloudChunk> =
+    Topic::new("cloud/workpiece", "cloud_workpiece");
+/// `cloud/segmented`: [`msg::SegmentedWindow`] from cleaning.
+pub const CLOUD_SEGMENTED: Topic<msg::SegmentedWindow> =
+    Topic::new("cloud/segmented", "cloud_segmented");
+/// `defects/report`: [`msg::DefectReport`] from the inspector.
+pub const DEFECT_REPORT: Topic<msg::DefectReport> = Topic::new("defects/report", "defect_report");
+/// `alerts`: [`msg::Alert`] from alerting.
+pub const ALERTS: Topic<msg::Alert> = Topic::new("alerts", "alerts");
 
 /// Why a cell id was refused.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -17,9 +84,9 @@ pub enum CellError {
 
 /// A validated cell id: a single key-expression chunk with no wildcard or separator.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
-pub struct Cell(String);
+pub struct CellId(String);
 
-impl Cell {
+impl CellId {
     /// Validates `id`.
     pub fn new(id: &str) -> Result<Self, CellError> {
         if id.is_empty() || id.len() > 64 {
@@ -43,44 +110,44 @@ impl Cell {
         format!("{ROOT}/{}/{topic}", self.0)
     }
 
-    /// `robot/state`: [`crate::msg::RobotState`] from robot-io.
+    /// The key of [`ROBOT_STATE`].
     pub fn robot_state(&self) -> String {
-        self.key("robot/state")
+        ROBOT_STATE.key(self)
     }
 
-    /// `robot/command`: [`crate::msg::RobotCommand`], safe commands only, from alerting.
+    /// The key of [`ROBOT_COMMAND`].
     pub fn robot_command(&self) -> String {
-        self.key("robot/command")
+        ROBOT_COMMAND.key(self)
     }
 
-    /// `robot/reply`: [`crate::msg::CommandReply`] from robot-io.
+    /// The key of [`ROBOT_REPLY`].
     pub fn robot_reply(&self) -> String {
-        self.key("robot/reply")
+        ROBOT_REPLY.key(self)
     }
 
-    /// `profiler/profile`: [`crate::msg::Profile`] in the sensor frame.
+    /// The key of [`PROFILE`].
     pub fn profile(&self) -> String {
-        self.key("profiler/profile")
+        PROFILE.key(self)
     }
 
-    /// `cloud/workpiece`: [`crate::msg::CloudChunk`] in the workpiece frame.
+    /// The key of [`CLOUD_WORKPIECE`].
     pub fn cloud_workpiece(&self) -> String {
-        self.key("cloud/workpiece")
+        CLOUD_WORKPIECE.key(self)
     }
 
-    /// `cloud/segmented`: [`crate::msg::SegmentedWindow`] from cleaning.
+    /// The key of [`CLOUD_SEGMENTED`].
     pub fn cloud_segmented(&self) -> String {
-        self.key("cloud/segmented")
+        CLOUD_SEGMENTED.key(self)
     }
 
-    /// `defects/report`: [`crate::msg::DefectReport`] from the inspector.
+    /// The key of [`DEFECT_REPORT`].
     pub fn defect_report(&self) -> String {
-        self.key("defects/report")
+        DEFECT_REPORT.key(self)
     }
 
-    /// `alerts`: [`crate::msg::Alert`] from alerting.
+    /// The key of [`ALERTS`].
     pub fn alerts(&self) -> String {
-        self.key("alerts")
+        ALERTS.key(self)
     }
 
     /// `health/<service>`: the liveliness token of a running service.
@@ -101,7 +168,7 @@ impl Cell {
     }
 }
 
-impl fmt::Display for Cell {
+impl fmt::Display for CellId {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(&self.0)
     }
@@ -116,7 +183,7 @@ mod tests {
 
     #[test]
     fn keys_carry_the_cell() {
-        let c = Cell::new("cell-7").expect("valid");
+        let c = CellId::new("cell-7").expect("valid");
         assert_eq!(c.profile(), "layerguard/cell-7/profiler/profile");
         assert_eq!(c.health("inspector"), "layerguard/cell-7/health/inspector");
         assert_eq!(
@@ -131,9 +198,9 @@ mod tests {
 
     #[test]
     fn bad_cell_ids_are_refused() {
-        assert_eq!(Cell::new(""), Err(CellError::Length(0)));
-        assert!(matches!(Cell::new("a/b"), Err(CellError::Character(_))));
-        assert!(matches!(Cell::new("a*"), Err(CellError::Character(_))));
-        assert!(matches!(Cell::new("$x"), Err(CellError::Character(_))));
+        assert_eq!(CellId::new(""), Err(CellError::Length(0)));
+        assert!(matches!(CellId::new("a/b"), Err(CellError::Character(_))));
+        assert!(matches!(CellId::new("a*"), Err(CellError::Character(_))));
+        assert!(matches!(CellId::new("$x"), Err(CellError::Character(_))));
     }
 }

@@ -2,7 +2,8 @@
 //! `encode`/`decode`.
 //!
 //! Layout:
-//! - [`keys`]: the key expressions `layerguard/<cell>/...`, built by functions only.
+//! - [`keys`]: the key expressions `layerguard/<cell>/...`, built by functions only, and the
+//!   typed [`Topic`]s of the data flow.
 //! - [`msg`]: the message types of the data flow, each with a [`msg::Header`] (acquisition
 //!   timestamp in wall-clock ns since the UNIX epoch, and a per-publisher sequence number).
 //! - [`codec`]: [`encode`]/[`decode`]: a 3-byte envelope (protocol version, message kind) and
@@ -20,7 +21,7 @@ pub mod msg;
 pub mod points;
 
 pub use codec::{DecodeError, Message, PROTOCOL_VERSION, decode, encode};
-pub use keys::{Cell, CellError};
+pub use keys::{CellError, CellId, Topic};
 pub use nalgebra;
 
 /// Wall-clock time in nanoseconds since the UNIX epoch: the one clock every timestamp uses.

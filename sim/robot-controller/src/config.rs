@@ -6,7 +6,7 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use layerguard_abb::LoggerFormat;
-use layerguard_geometry::Cell;
+use layerguard_geometry::CellModel;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -46,12 +46,12 @@ pub struct Config {
     pub logger: LoggerConfig,
     /// The sim link: the pose stream for the profiler emulator (not part of a controller).
     pub sim_link: SimLinkConfig,
-    /// Robot, positioner, work object and tool (`layerguard_geometry::Cell`). Default: the
-    /// OpenLMD cell of `Cell::default()` with its tool turned half a turn about x, so that
+    /// Robot, positioner, work object and tool (`layerguard_geometry::CellModel`). Default: the
+    /// OpenLMD cell of `CellModel::default()` with its tool turned half a turn about x, so that
     /// the TCP z axis points along the beam, the convention of the tool paths (a printing
     /// pose turns the workpiece z axis down). A `[cell]` table given in the file starts
-    /// from `Cell::default()` field by field: give `tool` with it.
-    pub cell: Cell,
+    /// from `CellModel::default()` field by field: give `tool` with it.
+    pub cell: CellModel,
     /// The positioner's axes `[eax_b, eax_c]` (tilt, turn), degrees, held for the whole
     /// job. Default `[0, 0]`.
     pub positioner_deg: [f64; 2],
@@ -63,7 +63,7 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        let cell = Cell::beam_down();
+        let cell = CellModel::beam_down();
         Config {
             command: CommandConfig::default(),
             logger: LoggerConfig::default(),
@@ -406,7 +406,7 @@ mod tests {
 
     #[test]
     fn default_tool_points_z_along_the_beam() {
-        let common = Cell::default().tool;
+        let common = CellModel::default().tool;
         let ours = Config::default().cell.tool;
         // Same TCP point, z axes opposite.
         assert!((common.translation.vector - ours.translation.vector).norm() < 1e-12);

@@ -18,7 +18,7 @@ use layerguard_abb::JointsDeg;
 use layerguard_abb::server::{
     Command, MessageParser, Parsed, Queued, cartesian_extra, encode_reply, joints_extra,
 };
-use layerguard_geometry::{Cell, IkError, Isometry3, Joints, PositionerAxes};
+use layerguard_geometry::{CellModel, IkError, Isometry3, Joints, PositionerAxes};
 use layerguard_synth::RasterPath;
 use thiserror::Error;
 
@@ -187,7 +187,7 @@ pub struct Snapshot {
 /// The controller state.
 #[derive(Debug)]
 pub struct Controller {
-    cell: Cell,
+    cell: CellModel,
     axes: PositionerAxes,
     path: RasterPath,
     io_config: IoConfig,
@@ -833,7 +833,7 @@ fn table_entry(table: &[String], index: f32) -> Option<String> {
 /// Inverse kinematics along the whole path (every waypoint and every 0.5 mm between),
 /// each seeded by the previous, as the motion will; the joints at the first pose.
 fn check_reachable(
-    cell: &Cell,
+    cell: &CellModel,
     axes: &PositionerAxes,
     path: &RasterPath,
 ) -> Result<Joints, ControllerError> {

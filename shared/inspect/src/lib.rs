@@ -1,6 +1,6 @@
-//! One window's verdict: identification (reference plane, split, DBSCAN regions, features)
-//! then classification. The synchronous core shared by the inspector service and
-//! `layerguard analyze`.
+//! layerguard-inspect: one window's verdict, the composition of `layerguard-identify`
+//! (reference plane, split, DBSCAN regions, features) and `layerguard-classify`. The
+//! synchronous core of the inspector service and of `layerguard analyze`.
 
 use std::path::Path;
 use std::time::Instant;
