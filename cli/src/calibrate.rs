@@ -94,16 +94,18 @@ fn hand_eye(args: &HandEyeArgs) -> anyhow::Result<ExitCode> {
     let calibration = match args.method {
         MethodArg::Tsai => {
             let input: TsaiInput = read_json(&args.input, "a Tsai–Lenz input (pose pairs)")?;
-            handeye::tsai_lenz(&input.pairs, &input.params)
+            (input.params.check()).and_then(|p| handeye::tsai_lenz(&input.pairs, &p))
         }
         MethodArg::Sphere => {
             let input: SphereInput = read_json(&args.input, "a sphere-scan input")?;
-            handeye::sphere(
-                &input.scans,
-                input.sphere_radius_mm,
-                &input.initial_sensor_in_tcp,
-                &input.params,
-            )
+            (input.params.check()).and_then(|p| {
+                handeye::sphere(
+                    &input.scans,
+                    input.sphere_radius_mm,
+                    &input.initial_sensor_in_tcp,
+                    &p,
+                )
+            })
         }
     }
     .with_context(|| format!("calibration from {} refused", args.input.display()))?;

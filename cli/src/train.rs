@@ -28,9 +28,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use layerguard_classify::model::{
-    ClassLocalisation, GroupScore, HoldoutInfo, LocalisationInfo, now_rfc3339,
-};
+use layerguard_classify::model::{ClassLocalisation, GroupScore, HoldoutInfo, LocalisationInfo};
 use layerguard_classify::ndarray::{Array2, ArrayView2, Axis};
 use layerguard_classify::search::{self, SearchConfig, default_grid};
 use layerguard_classify::{
@@ -367,8 +365,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         seed: args.seed,
         threads,
         ..SearchConfig::default()
-    };
-    cfg.check().context("search settings")?;
+    }
+    .check()
+    .context("search settings")?;
     let holdout_lines = args.holdout.as_deref().map(read_labels).transpose()?;
 
     let windows = read_labels(&args.data)?;
@@ -505,7 +504,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         confusion: best.confusion.clone(),
         holdout: None,
         leave_one_group_out: Vec::new(),
-        trained_at: now_rfc3339(),
+        trained_at: layerguard_wire::time::now_rfc3339(),
         trainer: format!("layerguard-classify {}", env!("CARGO_PKG_VERSION")),
     };
     if let (Some((dir, held)), Some(hx)) = (&held, &held_x) {
@@ -543,8 +542,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             groups,
         });
     }
+    let best_params = best.best.clone().check().context("the best parameters")?;
     info.leave_one_group_out =
-        leave_one_group_out(&best.best, x.view(), &labels, &data.groups, cfg.seed);
+        leave_one_group_out(&best_params, x.view(), &labels, &data.groups, cfg.seed);
     print_groups(
         &format!(
             "leave one group out ({}, trained without the group, scored on it), worst first:",
@@ -612,7 +612,7 @@ fn group_scores(groups: &[Vec<String>], truth: &[usize], pred: &[usize]) -> Vec<
 /// outside it, `params` fitted on the rows outside and scored on the rows inside, worst
 /// first. A group whose complement cannot be fitted (a class missing) is left out of the list.
 fn leave_one_group_out(
-    params: &layerguard_classify::Params,
+    params: &layerguard_classify::ValidParams,
     x: ArrayView2<'_, f64>,
     y: &[usize],
     groups: &[Vec<String>],

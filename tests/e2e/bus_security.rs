@@ -127,10 +127,10 @@ fn tokens(rt: &tokio::runtime::Runtime, session: &zenoh::Session, cell: &CellId)
         };
         let mut names = Vec::new();
         while let Ok(r) = replies.recv_async().await {
-            if let Ok(s) = r.result() {
-                if let Some(name) = cell.service_of_health_key(s.key_expr().as_str()) {
-                    names.push(name.to_owned());
-                }
+            if let Ok(s) = r.result()
+                && let Some(name) = cell.service_of_health_key(s.key_expr().as_str())
+            {
+                names.push(name.to_owned());
             }
         }
         names
@@ -156,12 +156,12 @@ impl Seen {
                 session
                     .declare_subscriber(keys)
                     .callback(move |sample| {
-                        if sample.payload().to_bytes().starts_with(b"spoofed ") {
-                            if let Ok(mut v) = s.lock() {
-                                let key = sample.key_expr().as_str().to_owned();
-                                if !v.contains(&key) {
-                                    v.push(key);
-                                }
+                        if sample.payload().to_bytes().starts_with(b"spoofed ")
+                            && let Ok(mut v) = s.lock()
+                        {
+                            let key = sample.key_expr().as_str().to_owned();
+                            if !v.contains(&key) {
+                                v.push(key);
                             }
                         }
                     })

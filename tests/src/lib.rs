@@ -487,19 +487,6 @@ pub fn service(
     Ok(p)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn metric_lines_are_found_by_sample_name() {
-        let text = "# HELP x y\nlayerguard_a_total 3\nlayerguard_b{topic=\"t\"} 4.5\n";
-        assert_eq!(metric(text, "layerguard_a_total"), Some(3.0));
-        assert_eq!(metric(text, "layerguard_b{topic=\"t\"}"), Some(4.5));
-        assert_eq!(metric(text, "layerguard_c"), None);
-    }
-}
-
 /// Workpiece-frame chunks over a block top 10 mm above a substrate, as pose fusion would
 /// publish them: `profiles` profiles of `width` points 0.1 mm apart across (the middle 60 %
 /// on the top, the rest on the substrate), profiles 0.05 mm apart along, numbered from 0.
@@ -552,5 +539,18 @@ impl BlockChunks {
             max_pose_gap_ns: 0,
             points: self.points.clone(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metric_lines_are_found_by_sample_name() {
+        let text = "# HELP x y\nlayerguard_a_total 3\nlayerguard_b{topic=\"t\"} 4.5\n";
+        assert_eq!(metric(text, "layerguard_a_total"), Some(3.0));
+        assert_eq!(metric(text, "layerguard_b{topic=\"t\"}"), Some(4.5));
+        assert_eq!(metric(text, "layerguard_c"), None);
     }
 }

@@ -163,9 +163,21 @@ impl Default for WatchRules {
 #[error("invalid alerting rule {0}")]
 pub struct RuleError(String);
 
+/// Alerting rules that passed their check: the only input the core takes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidRules(Rules);
+
+impl std::ops::Deref for ValidRules {
+    type Target = Rules;
+
+    fn deref(&self) -> &Rules {
+        &self.0
+    }
+}
+
 impl Rules {
     /// Validates the rules.
-    pub fn check(self) -> Result<Self, RuleError> {
+    pub fn check(self) -> Result<ValidRules, RuleError> {
         let pos = |name: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
@@ -201,7 +213,7 @@ impl Rules {
             self.watch.max_report_silence_s,
         )?;
         non_neg("watch.max_blind_s", self.watch.max_blind_s)?;
-        Ok(self)
+        Ok(ValidRules(self))
     }
 }
 
@@ -239,7 +251,7 @@ struct PendingPause {
 
 /// The alerting state machine.
 pub struct Alerter {
-    rules: Rules,
+    rules: ValidRules,
     started: u64,
     run_windows: u32,
     run_area: f64,
@@ -262,7 +274,7 @@ const S: f64 = 1e9;
 
 impl Alerter {
     /// A core with checked `rules`, started at `now_ns`.
-    pub fn new(rules: Rules, now_ns: u64) -> Self {
+    pub fn new(rules: ValidRules, now_ns: u64) -> Self {
         let alive = rules
             .watch
             .services
@@ -710,7 +722,7 @@ mod tests {
 
     #[test]
     fn a_window_with_only_truncated_regions_waits_for_the_whole_defect() {
-        let mut a = Alerter::new(Rules::default(), T0);
+        let mut a = Alerter::new(Rules::default().check().expect("rules"), T0);
         let mut cut = report(1, DefectClass::Bulge, 5.0);
         cut.regions[0].truncated = true;
         assert!(
@@ -722,7 +734,7 @@ mod tests {
 
     #[test]
     fn an_unacknowledged_pause_raises_its_own_alert() {
-        let mut a = Alerter::new(Rules::default(), T0);
+        let mut a = Alerter::new(Rules::default().check().expect("rules"), T0);
         let id = command_id(&a.on_report(&report(1, DefectClass::Dent, 5.0), T0)).expect("pause");
         a.on_reply(&reply(id, false));
         let mut late = Vec::new();
@@ -802,7 +814,7 @@ mod tests {
 
     #[test]
     fn a_silent_service_while_the_laser_is_on_pauses_and_recovers() {
-        let mut a = Alerter::new(Rules::default(), T0);
+        let mut a = Alerter::new(Rules::default().check().expect("rules"), T0);
         for s in [
             "robot-io",
             "profiler",
@@ -832,7 +844,7 @@ mod tests {
 
     #[test]
     fn windows_with_nothing_in_view_keep_the_pipeline_up_warn_once_and_never_pause() {
-        let mut a = Alerter::new(Rules::default(), T0);
+        let mut a = Alerter::new(Rules::default().check().expect("rules"), T0);
         for s in &Rules::default().watch.services {
             a.on_liveliness(s, true);
         }
@@ -863,7 +875,7 @@ mod tests {
             consecutive_windows: 2,
             ..Rules::default()
         };
-        let mut a = Alerter::new(rules, T0);
+        let mut a = Alerter::new(rules.check().expect("rules"), T0);
         a.on_robot_state(&state(true, Motion::Moving));
         assert!(
             a.on_report(&report(1, DefectClass::Bulge, 5.0), T0)
@@ -873,7 +885,7 @@ mod tests {
         let out = a.on_report(&report(3, DefectClass::Bulge, 5.0), T0 + 2 * MS);
         assert!(command_id(&out).is_some(), "{out:?}");
         // And a truly silent inspector still pauses.
-        let mut a = Alerter::new(Rules::default(), T0);
+        let mut a = Alerter::new(Rules::default().check().expect("rules"), T0);
         for s in &Rules::default().watch.services {
             a.on_liveliness(s, true);
         }
@@ -884,7 +896,7 @@ mod tests {
 
     #[test]
     fn nothing_is_down_during_the_start_up_grace() {
-        let mut a = Alerter::new(Rules::default(), T0);
+        let mut a = Alerter::new(Rules::default().check().expect("rules"), T0);
         a.on_robot_state(&state(true, Motion::Moving));
         assert!(a.tick(T0 + 1000 * MS).is_empty());
         assert!(!a.tick(T0 + 16_000 * MS).is_empty());

@@ -48,9 +48,21 @@ impl Default for WindowMode {
 #[error("invalid window setting: {0}")]
 pub struct WindowError(String);
 
+/// A window mode that passed their check: the only input the core takes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidWindowMode(WindowMode);
+
+impl std::ops::Deref for ValidWindowMode {
+    type Target = WindowMode;
+
+    fn deref(&self) -> &WindowMode {
+        &self.0
+    }
+}
+
 impl WindowMode {
     /// Validates the mode.
-    pub fn check(self) -> Result<Self, WindowError> {
+    pub fn check(self) -> Result<ValidWindowMode, WindowError> {
         match &self {
             Self::Timer { period_s } if !(period_s.is_finite() && *period_s > 0.0) => {
                 Err(WindowError(format!("period_s = {period_s} must be > 0")))
@@ -72,10 +84,10 @@ impl WindowMode {
                         "idle_close_s = {idle_close_s} must be > 0"
                     )))
                 } else {
-                    Ok(self)
+                    Ok(ValidWindowMode(self))
                 }
             }
-            Self::Timer { .. } => Ok(self),
+            Self::Timer { .. } => Ok(ValidWindowMode(self)),
         }
     }
 }
@@ -142,7 +154,7 @@ struct Open {
 
 /// Cuts the stream into windows.
 pub struct Windower {
-    mode: WindowMode,
+    mode: ValidWindowMode,
     open: Vec<Open>,
     next_id: u64,
     /// Timer mode: when the current window started (host ns).
@@ -165,7 +177,7 @@ pub const MAX_ODOMETER_STEP_MM: f64 = 10_000.0;
 
 impl Windower {
     /// A windower in `mode` (checked).
-    pub fn new(mode: WindowMode) -> Self {
+    pub fn new(mode: ValidWindowMode) -> Self {
         Self {
             mode,
             open: Vec::new(),
@@ -204,7 +216,7 @@ impl Windower {
             let end = profiles.get(i + 1).map_or(n, |s| s.offset).min(n);
             let start = span.offset.min(end);
             let pts = &points[start as usize..end as usize];
-            match self.mode {
+            match *self.mode {
                 WindowMode::Timer { .. } => {
                     if self.open.is_empty() {
                         let window = self.fresh();
@@ -268,7 +280,7 @@ impl Windower {
 
     /// Closes windows on time: the timer's period, or track windows idle too long.
     pub fn tick(&mut self, now_ns: u64) -> Vec<Window> {
-        match self.mode {
+        match *self.mode {
             WindowMode::Timer { period_s } => {
                 let due = self
                     .timer_started
@@ -436,7 +448,7 @@ mod tests {
 
     #[test]
     fn a_sequence_gap_marks_the_open_window_incomplete() {
-        let mut w = Windower::new(WindowMode::Timer { period_s: 1.0 });
+        let mut w = Windower::new(WindowMode::Timer { period_s: 1.0 }.check().expect("valid"));
         let (s, p) = chunk(0.0, 5);
         w.push(0, &s, &p, 0);
         w.push(2, &s, &p, 1); // chunk 1 never arrived
@@ -447,7 +459,7 @@ mod tests {
     #[test]
     fn the_leading_edge_is_the_newest_profile_with_two_points() {
         let (spans, pts) = chunk(0.0, 3);
-        let mut w = Windower::new(WindowMode::Timer { period_s: 1.0 });
+        let mut w = Windower::new(WindowMode::Timer { period_s: 1.0 }.check().expect("valid"));
         w.push(0, &spans, &pts, 0);
         // A last profile of one point only: the edge is the one before... which has one
         // point too in this chunk, so build one with two.

@@ -53,9 +53,21 @@ pub struct ParamError {
     why: &'static str,
 }
 
+/// Fusion parameters that passed their check: the only input the core takes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidFuseParams(FuseParams);
+
+impl std::ops::Deref for ValidFuseParams {
+    type Target = FuseParams;
+
+    fn deref(&self) -> &FuseParams {
+        &self.0
+    }
+}
+
 impl FuseParams {
     /// Validates the parameters.
-    pub fn check(self) -> Result<Self, ParamError> {
+    pub fn check(self) -> Result<ValidFuseParams, ParamError> {
         let positive = |name, value: f64| {
             if value.is_finite() && value > 0.0 {
                 Ok(())
@@ -85,7 +97,7 @@ impl FuseParams {
                 why: "must cover max_wait_ms + max_pose_gap_ms",
             });
         }
-        Ok(self)
+        Ok(ValidFuseParams(self))
     }
 }
 
@@ -146,7 +158,7 @@ struct Pending {
 
 /// The fusion core.
 pub struct Fuser {
-    p: FuseParams,
+    p: ValidFuseParams,
     mount: Isometry3<f64>,
     samples: VecDeque<Sample>,
     pending: VecDeque<Pending>,
@@ -160,7 +172,7 @@ pub const MAX_STATE_AHEAD_NS: u64 = 1_000_000_000;
 
 impl Fuser {
     /// A fuser for a sensor mounted at `mount` (`T_S^T`).
-    pub fn new(params: FuseParams, mount: Isometry3<f64>) -> Self {
+    pub fn new(params: ValidFuseParams, mount: Isometry3<f64>) -> Self {
         Self {
             p: params,
             mount,

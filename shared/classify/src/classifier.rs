@@ -188,8 +188,13 @@ impl Params {
         }
     }
 
-    /// Validates the hyperparameters.
-    pub fn check(&self) -> Result<(), Error> {
+    /// Validates the hyperparameters: only checked ones are fitted.
+    pub fn check(self) -> Result<ValidParams, Error> {
+        self.validate()?;
+        Ok(ValidParams(self))
+    }
+
+    fn validate(&self) -> Result<(), Error> {
         let bad = |what: &str| Err(Error::Params(what.into()));
         match self {
             Params::Svm(p) => {
@@ -203,9 +208,9 @@ impl Params {
                     bad("SVM needs C > 0 and γ > 0")
                 }
             }
-            Params::Knn(p) => p.check(),
-            Params::GaussianProcess(p) => p.check(),
-            Params::DecisionTree(p) => p.check(),
+            Params::Knn(p) => p.validate(),
+            Params::GaussianProcess(p) => p.validate(),
+            Params::DecisionTree(p) => p.validate(),
             Params::NaiveBayes(p) => {
                 if p.var_smoothing.is_finite() && p.var_smoothing >= 0.0 {
                     Ok(())
@@ -213,9 +218,9 @@ impl Params {
                     bad("naive Bayes needs var_smoothing ≥ 0")
                 }
             }
-            Params::NeuralNetwork(p) => p.check(),
+            Params::NeuralNetwork(p) => p.validate(),
             Params::RandomForest(p) => {
-                p.tree.check()?;
+                p.tree.validate()?;
                 if p.n_estimators >= 1 && p.feature_proportion > 0.0 && p.feature_proportion <= 1.0
                 {
                     Ok(())
@@ -268,16 +273,29 @@ impl Params {
             ),
         }
     }
+}
 
+/// Hyperparameters that passed [`Params::check`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidParams(Params);
+
+impl std::ops::Deref for ValidParams {
+    type Target = Params;
+
+    fn deref(&self) -> &Params {
+        &self.0
+    }
+}
+
+impl ValidParams {
     /// Fits on `x` (already scaled if the family needs it); `seed` drives every random choice.
     pub fn fit(&self, x: ArrayView2<'_, f64>, y: &[Label], seed: u64) -> Result<Fitted, Error> {
-        self.check()?;
         crate::check_xy(x, y)?;
         let dim = x.ncols();
         let dataset = || DatasetBase::new(x.to_owned(), Array1::from(y.to_vec()));
         let linfa_err =
             |e: &dyn std::fmt::Display| Error::Fit(format!("{}: {e}", self.kind().abbrev()));
-        Ok(match self {
+        Ok(match &self.0 {
             Params::Svm(p) => Fitted::Svm(OneVsRestSvm::fit(p, x, y)?),
             Params::Knn(p) => Fitted::Knn(Knn::fit(p, x, y)?),
             Params::GaussianProcess(p) => Fitted::GaussianProcess(Gp::fit(p, x, y)?),
@@ -494,7 +512,7 @@ pub struct Pipeline {
 impl Pipeline {
     /// Fits the scaling (if needed) and the classifier on the same rows.
     pub fn fit(
-        params: &Params,
+        params: &ValidParams,
         x: ArrayView2<'_, f64>,
         y: &[Label],
         seed: u64,
@@ -517,7 +535,7 @@ impl Pipeline {
 
     /// Like [`Self::fit`], also returning the wall time of the fit in seconds.
     pub fn fit_timed(
-        params: &Params,
+        params: &ValidParams,
         x: ArrayView2<'_, f64>,
         y: &[Label],
         seed: u64,
@@ -570,7 +588,8 @@ mod tests {
         let (x, y) = blobs(40, 1);
         let (xt, yt) = blobs(25, 2);
         for kind in Kind::ALL {
-            let model = Pipeline::fit(&Params::paper(kind), x.view(), &y, 3).unwrap();
+            let model =
+                Pipeline::fit(&Params::paper(kind).check().unwrap(), x.view(), &y, 3).unwrap();
             let acc = accuracy(&yt, &model.predict(xt.view()).unwrap());
             // chance is 0.25; boosted stumps (the paper's AdaBoost: scikit-learn's depth-1 base)
             // resampled as linfa does stall at about half on four classes
@@ -584,7 +603,7 @@ mod tests {
         let (x, y) = blobs(30, 4);
         let (xt, _) = blobs(30, 5);
         for kind in Kind::ALL {
-            let p = Params::paper(kind);
+            let p = Params::paper(kind).check().unwrap();
             let a = Pipeline::fit(&p, x.view(), &y, 8)
                 .unwrap()
                 .predict(xt.view())
@@ -601,7 +620,7 @@ mod tests {
     fn bad_input_is_an_error_not_a_panic() {
         let (mut x, y) = blobs(5, 6);
         for kind in Kind::ALL {
-            let p = Params::paper(kind);
+            let p = Params::paper(kind).check().unwrap();
             assert!(p.fit(x.view(), &y[1..], 0).is_err(), "{kind:?} ragged");
             let m = Pipeline::fit(&p, x.view(), &y, 0).unwrap();
             assert!(
@@ -611,7 +630,10 @@ mod tests {
         }
         x[[3, 1]] = f64::NAN;
         assert!(matches!(
-            Params::paper(Kind::Knn).fit(x.view(), &y, 0),
+            Params::paper(Kind::Knn)
+                .check()
+                .unwrap()
+                .fit(x.view(), &y, 0),
             Err(Error::Data(_))
         ));
         let bad = Params::Svm(SvmParams {

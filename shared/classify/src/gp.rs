@@ -38,7 +38,7 @@ impl Default for GpParams {
 
 impl GpParams {
     /// Validates the parameters.
-    pub fn check(&self) -> Result<(), Error> {
+    pub(crate) fn validate(&self) -> Result<(), Error> {
         let ok = |v: f64| v.is_finite() && v > 0.0;
         if ok(self.amplitude) && ok(self.length_scale) {
             Ok(())
@@ -117,7 +117,7 @@ impl From<Gp> for GpRepr {
 impl TryFrom<GpRepr> for Gp {
     type Error = Error;
     fn try_from(r: GpRepr) -> Result<Self, Error> {
-        r.params.check()?;
+        r.params.validate()?;
         let n = r.points.len() / r.dim.max(1);
         let shapes_ok = r.dim > 0
             && r.points.len() == n * r.dim
@@ -266,7 +266,7 @@ impl Binary {
 impl Gp {
     /// Fits one binary Laplace-approximated GP per class.
     pub fn fit(params: &GpParams, x: ArrayView2<'_, f64>, y: &[Label]) -> Result<Self, Error> {
-        params.check()?;
+        params.validate()?;
         crate::check_xy(x, y)?;
         let classes = crate::classes_of(y);
         if classes.len() < 2 {

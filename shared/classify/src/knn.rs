@@ -62,7 +62,7 @@ impl Default for KnnParams {
 
 impl KnnParams {
     /// Validates the parameters.
-    pub fn check(&self) -> Result<(), Error> {
+    pub(crate) fn validate(&self) -> Result<(), Error> {
         if self.k == 0 {
             return Err(Error::Params("KNN needs k ≥ 1".into()));
         }
@@ -124,7 +124,7 @@ impl TryFrom<KnnRepr> for Knn {
 impl Knn {
     /// Fits (stores) the training set and builds the search index.
     pub fn fit(params: &KnnParams, x: ArrayView2<'_, f64>, y: &[Label]) -> Result<Self, Error> {
-        params.check()?;
+        params.validate()?;
         crate::check_xy(x, y)?;
         if params.k > y.len() {
             return Err(Error::Params(format!(

@@ -62,13 +62,13 @@ pub mod scale;
 pub mod search;
 pub mod tree;
 
-pub use classifier::{Fitted, Kind, Params, Pipeline};
+pub use classifier::{Fitted, Kind, Params, Pipeline, ValidParams};
 pub use model::{
     ClassLocalisation, GroupScore, HoldoutInfo, LocalisationInfo, ModelFile, TrainingInfo,
 };
 /// The matrix crate of this API (rows = windows), for callers that do not depend on it.
 pub use ndarray;
-pub use search::{Comparison, ConfusionMatrix, SearchConfig};
+pub use search::{Comparison, ConfusionMatrix, SearchConfig, ValidSearchConfig};
 
 use ndarray::ArrayView2;
 

@@ -92,7 +92,7 @@ impl Default for MlpParams {
 
 impl MlpParams {
     /// Validates the parameters.
-    pub fn check(&self) -> Result<(), Error> {
+    pub(crate) fn validate(&self) -> Result<(), Error> {
         if self.hidden.contains(&0) {
             return Err(Error::Params("MLP hidden layers need ≥ 1 neuron".into()));
         }
@@ -225,7 +225,7 @@ impl Mlp {
         y: &[Label],
         seed: u64,
     ) -> Result<Self, Error> {
-        params.check()?;
+        params.validate()?;
         crate::check_xy(x, y)?;
         let classes = crate::classes_of(y);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);

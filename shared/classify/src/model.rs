@@ -13,7 +13,6 @@
 //! unknown fields rejected; then the shapes are checked against the feature list.
 
 use std::path::Path;
-use std::time::{SystemTime, UNIX_EPOCH};
 
 use ndarray::{Array2, ArrayView2};
 use serde::{Deserialize, Serialize};
@@ -321,40 +320,6 @@ impl ModelFile {
     }
 }
 
-/// The current time as RFC 3339 UTC, to the second.
-pub fn now_rfc3339() -> String {
-    let secs = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
-    rfc3339(secs)
-}
-
-/// The date (year, month, day) of day `days` since 1970-01-01, proleptic Gregorian
-/// (H. Hinnant's civil-from-days: eras of 400 years starting on 1 March).
-pub fn civil_from_days(days: i64) -> (i64, u8, u8) {
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = (doy - (153 * mp + 2) / 5 + 1) as u8;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 } as u8;
-    (yoe + era * 400 + i64::from(month <= 2), month, day)
-}
-
-/// Seconds since the Unix epoch as RFC 3339 UTC (proleptic Gregorian calendar).
-pub fn rfc3339(secs: u64) -> String {
-    let rem = secs % 86_400;
-    let (year, month, day) = civil_from_days((secs / 86_400) as i64);
-    format!(
-        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
-        rem / 3600,
-        rem / 60 % 60,
-        rem % 60
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -363,13 +328,6 @@ mod tests {
     use ndarray::Array2;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
-
-    #[test]
-    fn rfc3339_matches_known_dates() {
-        assert_eq!(rfc3339(0), "1970-01-01T00:00:00Z");
-        assert_eq!(rfc3339(951_782_400), "2000-02-29T00:00:00Z");
-        assert_eq!(rfc3339(1_798_761_599), "2026-12-31T23:59:59Z");
-    }
 
     fn data(seed: u64) -> (Array2<f64>, Vec<Label>) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -388,7 +346,7 @@ mod tests {
     fn saved(kind: Kind) -> ModelFile {
         let (x, y) = data(1);
         let params = Params::paper(kind);
-        let pipeline = Pipeline::fit(&params, x.view(), &y, 5).unwrap();
+        let pipeline = Pipeline::fit(&params.clone().check().unwrap(), x.view(), &y, 5).unwrap();
         let pred = pipeline.predict(x.view()).unwrap();
         let info = TrainingInfo {
             dataset: "synthetic".into(),
@@ -406,7 +364,7 @@ mod tests {
                 windows: 10,
                 correct: 9,
             }],
-            trained_at: rfc3339(1_798_761_599),
+            trained_at: "2026-12-31T23:59:59Z".into(),
             trainer: "test".into(),
         };
         ModelFile::new(

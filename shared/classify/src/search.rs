@@ -57,16 +57,28 @@ impl Default for SearchConfig {
     }
 }
 
+/// Search settings that passed [`SearchConfig::check`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidSearchConfig(SearchConfig);
+
+impl std::ops::Deref for ValidSearchConfig {
+    type Target = SearchConfig;
+
+    fn deref(&self) -> &SearchConfig {
+        &self.0
+    }
+}
+
 impl SearchConfig {
     /// Validates the settings.
-    pub fn check(&self) -> Result<(), Error> {
+    pub fn check(self) -> Result<ValidSearchConfig, Error> {
         if self.folds < 2 {
             return Err(Error::Params("cross-validation needs ≥ 2 folds".into()));
         }
         if !(self.test_fraction > 0.0 && self.test_fraction < 1.0) {
             return Err(Error::Params("the test fraction must be in (0, 1)".into()));
         }
-        Ok(())
+        Ok(ValidSearchConfig(self))
     }
 
     fn workers(&self) -> usize {
@@ -328,11 +340,12 @@ pub fn cross_val_score(
             in_fold[r] = f;
         }
     }
+    let params = params.clone().check()?;
     let mut total = 0.0;
     for (f, valid) in folds.iter().enumerate() {
         let train: Vec<usize> = (0..y.len()).filter(|&i| in_fold[i] != f).collect();
         let model = Pipeline::fit(
-            params,
+            &params,
             rows(x, &train).view(),
             &pick(y, &train),
             derive_seed(seed, f as u64),
@@ -428,10 +441,9 @@ pub fn compare(
     grids: &[(Kind, Vec<Params>)],
     x: ArrayView2<'_, f64>,
     y: &[Label],
-    cfg: &SearchConfig,
+    cfg: &ValidSearchConfig,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Comparison, Error> {
-    cfg.check()?;
     crate::check_xy(x, y)?;
     let (train, test) = train_test_split(y, cfg.test_fraction, cfg.seed);
     let (xtr, ytr) = (rows(x, &train), pick(y, &train));
@@ -517,14 +529,15 @@ pub fn compare(
             continue;
         };
         let params = candidates[bi].params.clone();
-        let (model, fit_seconds) =
-            match Pipeline::fit_timed(&params, xtr.view(), &ytr, derive_seed(cfg.seed, 3)) {
-                Ok(m) => m,
-                Err(e) => {
-                    failed.push((*kind, e.to_string()));
-                    continue;
-                }
-            };
+        let (model, fit_seconds) = match (params.clone().check())
+            .and_then(|p| Pipeline::fit_timed(&p, xtr.view(), &ytr, derive_seed(cfg.seed, 3)))
+        {
+            Ok(m) => m,
+            Err(e) => {
+                failed.push((*kind, e.to_string()));
+                continue;
+            }
+        };
         let pred = model.predict(xte.view())?;
         families.push(FamilyResult {
             kind: *kind,
@@ -610,7 +623,10 @@ mod tests {
             let grid = default_grid(kind);
             assert_eq!(grid[0], Params::paper(kind));
             assert!(grid.len() >= 4, "{kind:?}");
-            assert!(grid.iter().all(|p| p.kind() == kind && p.check().is_ok()));
+            assert!(
+                grid.iter()
+                    .all(|p| p.kind() == kind && p.clone().check().is_ok())
+            );
         }
     }
 
@@ -766,7 +782,9 @@ mod tests {
             folds: 3,
             seed: 11,
             ..SearchConfig::default()
-        };
+        }
+        .check()
+        .unwrap();
         for ((x, y), grid, want) in cases {
             let kind = grid[0].kind();
             let cmp = compare(&[(kind, grid.clone())], x.view(), &y, &cfg, &|_| {}).unwrap();
@@ -794,7 +812,9 @@ mod tests {
             seed: 4,
             threads: 2,
             ..SearchConfig::default()
-        };
+        }
+        .check()
+        .unwrap();
         let calls = AtomicUsize::new(0);
         let a = compare(&grids, x.view(), &y, &cfg, &|p| {
             assert_eq!(p.total, 9);
@@ -808,8 +828,10 @@ mod tests {
             &y,
             &SearchConfig {
                 threads: 1,
-                ..cfg.clone()
-            },
+                ..(*cfg).clone()
+            }
+            .check()
+            .unwrap(),
             &|_| {},
         )
         .unwrap();

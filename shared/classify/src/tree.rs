@@ -76,7 +76,7 @@ impl Default for TreeParams {
 }
 
 impl TreeParams {
-    pub(crate) fn check(&self) -> Result<(), Error> {
+    pub(crate) fn validate(&self) -> Result<(), Error> {
         if self.min_samples_split < 2 || self.min_samples_leaf < 1 || self.max_depth == Some(0) {
             return Err(Error::Params(
                 "tree needs min_samples_split ≥ 2, min_samples_leaf ≥ 1, max_depth ≥ 1".into(),

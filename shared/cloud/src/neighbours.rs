@@ -506,7 +506,7 @@ fn check_crowds(points: &[Point3<f32>], kk: usize) -> Result<(), NotAScan> {
     }
     let extent = bulk_extent(points);
     let side = extent * f64::from(f32::EPSILON);
-    if !(side > 0.0) {
+    if side.is_nan() || side <= 0.0 {
         return Ok(());
     }
     // Saturating casts: a coordinate beyond i64's cubes shares the last one (no sensor).

@@ -611,7 +611,7 @@ impl<'h> Assembler<'h> {
 
     /// One point; `bytes(f)` is field `f`'s `size * count` bytes for it.
     fn push<'b>(&mut self, bytes: impl Fn(&Field) -> &'b [u8]) {
-        if self.h.height > 1 && self.seen % self.h.width.max(1) == 0 {
+        if self.h.height > 1 && self.seen.is_multiple_of(self.h.width.max(1)) {
             self.row_starts.push(self.points.len());
         }
         self.seen += 1;

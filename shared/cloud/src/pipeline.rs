@@ -390,7 +390,7 @@ mod tests {
     fn a_window_with_no_part_top_is_nothing_in_view_and_bad_input_is_not() {
         let params = CleanParams::default();
         let few = PointCloud::new(vec![Point3::new(0.0, 0.0, 0.0); params.sor_k]);
-        let e = clean(&few, &params).err().expect("too few points");
+        let e = clean(&few, &params).expect_err("too few points");
         assert!(e.nothing_in_view(), "{e}");
         // A line (the laser's points along one edge): no plane among them.
         let line: Vec<Point3<f32>> = (0..200)
@@ -403,7 +403,7 @@ mod tests {
         // A non-finite point is bad input, not an empty scene.
         let mut bad = vec![Point3::new(0.0, 0.0, 0.0); 50];
         bad[7].z = f32::NAN;
-        let e = clean(&PointCloud::new(bad), &params).err().expect("NaN");
+        let e = clean(&PointCloud::new(bad), &params).expect_err("NaN");
         assert!(!e.nothing_in_view(), "{e}");
     }
 

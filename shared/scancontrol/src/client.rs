@@ -37,14 +37,24 @@ const READ_CHUNK: usize = 64 * 1024;
 /// What went wrong talking to the emulator.
 #[derive(Debug, Error)]
 pub enum ClientError {
+    /// The connection failed, or closed inside a frame.
     #[error("emulator link I/O: {0}")]
     Io(#[from] io::Error),
+    /// The emulator sent bytes that are not a frame.
     #[error("emulator link: {0}")]
     Frame(#[from] FrameError),
+    /// The emulator answered with `ERROR`.
     #[error("the emulator refused the request ({code:?}): {message}")]
-    Refused { code: ErrorCode, message: String },
+    Refused {
+        /// Why it refused.
+        code: ErrorCode,
+        /// The emulator's explanation.
+        message: String,
+    },
+    /// A frame the emulator should not send at that point (what it was).
     #[error("the emulator sent {0} where it should not")]
     Unexpected(&'static str),
+    /// The emulator closed the connection between frames.
     #[error("the emulator closed the connection")]
     Closed,
 }
@@ -54,6 +64,7 @@ pub enum ClientError {
 pub struct ReceivedProfile {
     /// Host wall-clock ns when the last byte of the buffer was read.
     pub arrival_ns: u64,
+    /// The profile buffer, in the sensor's byte layout.
     pub buffer: Vec<u8>,
 }
 
@@ -99,11 +110,12 @@ impl EmulatorClient {
         self.dropped
     }
 
+    /// Asks for the emulator's status.
     pub async fn query(&mut self) -> Result<Status, ClientError> {
         self.request(Frame::Query).await
     }
 
-    /// Sets points per profile (160..=1280, step 160).
+    /// Sets points per profile (160, 320, 640 or 1280).
     pub async fn set_points(&mut self, points: u16) -> Result<Status, ClientError> {
         self.request(Frame::SetPoints(points)).await
     }
@@ -113,10 +125,12 @@ impl EmulatorClient {
         self.request(Frame::SetRate(rate_hz)).await
     }
 
+    /// Starts the profile stream.
     pub async fn start(&mut self) -> Result<Status, ClientError> {
         self.request(Frame::Start).await
     }
 
+    /// Stops the profile stream.
     pub async fn stop(&mut self) -> Result<Status, ClientError> {
         self.request(Frame::Stop).await
     }

@@ -57,12 +57,16 @@ impl Default for ClockParams {
 /// Clock parameters that cannot work.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ClockParamsError {
+    /// A window shorter than 10 ms or longer than 60 s.
     #[error("window {0:?} must be between 10 ms and 60 s")]
     Window(Duration),
+    /// Not 1 to 1000 blocks, or blocks shorter than 1 ms.
     #[error("{0} blocks: the window needs 1 to 1000 blocks of at least 1 ms")]
     Blocks(u32),
+    /// A resync threshold shorter than 1 ms or longer than 60 s.
     #[error("resync threshold {0:?} must be between 1 ms and 60 s")]
     ResyncThreshold(Duration),
+    /// A sensor latency above 1 s.
     #[error("sensor latency {0:?} must be at most 1 s")]
     SensorLatency(Duration),
 }
@@ -93,6 +97,7 @@ impl ClockParams {
         self
     }
 
+    /// Validates the parameters.
     pub fn check(self) -> Result<ValidClockParams, ClockParamsError> {
         let max = Duration::from_secs(60);
         if self.window < Duration::from_millis(10) || self.window > max {
@@ -124,7 +129,9 @@ pub struct ValidClockParams(ClockParams);
 pub struct Stamp {
     /// The middle of the exposure: the profile's acquisition time.
     pub acquisition_ns: u64,
+    /// Shutter open: shutter close minus the exposure.
     pub shutter_open_ns: u64,
+    /// Shutter close.
     pub shutter_close_ns: u64,
     /// Arrival minus shutter close: the sensor latency given plus this profile's
     /// transport latency above the smallest one.
@@ -154,6 +161,7 @@ pub struct ClockMapper {
 }
 
 impl ClockMapper {
+    /// A mapper with no estimate yet; the first profile starts it.
     pub fn new(params: ValidClockParams) -> Self {
         let p = params.0;
         let window_ns = u64::try_from(p.window.as_nanos()).unwrap_or(u64::MAX);

@@ -33,12 +33,26 @@ use crate::trailer::{Trailer, TrailerError};
 /// A buffer that is not a profile of the given layout.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum DecodeError {
+    /// The buffer is not the layout's length.
     #[error("profile buffer has {got} bytes, the layout needs {expected}")]
-    Length { expected: usize, got: usize },
+    Length {
+        /// Bytes the layout needs.
+        expected: usize,
+        /// Bytes the buffer has.
+        got: usize,
+    },
+    /// A record whose first two bits are not `00`; the SDK refuses the buffer.
     #[error("point {point}: record starts with bits {bits:#04b}, not 00 (garbled buffer)")]
-    FormatBits { point: usize, bits: u8 },
+    FormatBits {
+        /// Index of the point in the profile.
+        point: usize,
+        /// The record's first two bits.
+        bits: u8,
+    },
+    /// The trailer cannot be read.
     #[error("profile trailer: {0}")]
     Trailer(#[from] TrailerError),
+    /// The layout cannot give the requested reflection's X and Z.
     #[error(transparent)]
     Layout(#[from] LayoutError),
 }
@@ -46,14 +60,22 @@ pub enum DecodeError {
 /// Input the encoder cannot turn into a buffer of the layout.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum EncodeError {
+    /// Not one record per point of the profile.
     #[error("{got} point records for a layout of {expected} points per profile")]
-    PointCount { expected: usize, got: usize },
+    PointCount {
+        /// Points per profile of the layout.
+        expected: usize,
+        /// Records given.
+        got: usize,
+    },
 }
 
 /// A measured point in the sensor frame: X across the laser line, Z the distance.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PointMm {
+    /// X in millimetres.
     pub x_mm: f64,
+    /// Z (distance) in millimetres.
     pub z_mm: f64,
 }
 
@@ -81,10 +103,13 @@ pub struct RawRecord {
     pub intensity: u16,
     /// Threshold in use (10 bits; larger values saturate).
     pub threshold: u16,
+    /// X raw (position along the line).
     pub x: u16,
     /// 0 means no reflection.
     pub z: u16,
+    /// Moment 0 (integral intensity).
     pub m0: u32,
+    /// Moment 1.
     pub m1: u32,
 }
 
@@ -138,6 +163,7 @@ impl RawRecord {
 /// A decoded profile: trailer and one entry per transmitted point.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DecodedProfile {
+    /// The profile's trailer.
     pub trailer: Trailer,
     /// Index in the profile of `points[0]` (the partial profile's start point).
     pub first_point: usize,
@@ -440,7 +466,7 @@ mod tests {
             let trailer_at = n * w - TRAILER_BYTES;
             let intact = (0..n).filter(|k| k * w + 8 <= trailer_at).count();
             let libmescan = (0..n).filter(|k| k * w < trailer_at).count();
-            let sam_xl = n - (TRAILER_BYTES + w - 1) / w;
+            let sam_xl = n - TRAILER_BYTES.div_ceil(w);
             assert_eq!(kept, intact, "width {w}");
             if w == 8 || w == 16 {
                 assert_eq!((kept, kept), (libmescan, sam_xl), "width {w}");

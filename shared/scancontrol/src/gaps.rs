@@ -45,6 +45,7 @@ pub struct GapCounter {
 }
 
 impl GapCounter {
+    /// A counter that has seen no profile.
     pub fn new() -> Self {
         GapCounter::default()
     }
@@ -87,9 +88,11 @@ impl GapCounter {
     pub fn gaps(&self) -> u64 {
         self.gaps
     }
+    /// Profiles received again with the previous profile's counter.
     pub fn repeated(&self) -> u64 {
         self.repeated
     }
+    /// Times the counter went backwards.
     pub fn restarts(&self) -> u64 {
         self.restarts
     }

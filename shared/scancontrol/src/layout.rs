@@ -35,14 +35,19 @@ pub const MAX_POINTS: u16 = 1280;
 /// A buffer layout that the SDK would refuse to convert.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum LayoutError {
+    /// Points per profile that are not one of the four resolutions.
     #[error("{0} points per profile: a scanCONTROL 29xx measures 160, 320, 640 or 1280")]
     Points(u16),
+    /// A partial profile the SDK refuses, and why.
     #[error("partial profile {0:?}: {1}")]
     Partial(PartialProfile, &'static str),
+    /// A model code that is no known `TScannerType`.
     #[error("sensor model code {0} is not a scanCONTROL 29xx known to this crate")]
     UnknownModel(u16),
+    /// A profile configuration code other than 1 or 5.
     #[error("profile configuration code {0} is not PROFILE (1) or PARTIAL_PROFILE (5)")]
     UnknownConfig(u8),
+    /// A reflection whose X and Z bytes the layout does not transmit.
     #[error("reflection {0} is not in the transmitted bytes of this layout (need X and Z)")]
     ReflectionNotTransmitted(u8),
 }
@@ -51,13 +56,16 @@ pub enum LayoutError {
 /// (`get_scaling_and_offset_by_type` in libmescan, and the 2900 interface specification).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum SensorModel {
+    /// scanCONTROL 29xx-10 (0.0005 mm per raw count).
     #[serde(rename = "29xx-10")]
     Sc29xx10,
+    /// scanCONTROL 29xx-25 (0.001 mm per raw count).
     #[serde(rename = "29xx-25")]
     Sc29xx25,
     /// The sensor of the cell: scanCONTROL 2950-50.
     #[serde(rename = "29xx-50")]
     Sc29xx50,
+    /// scanCONTROL 29xx-100 (0.005 mm per raw count).
     #[serde(rename = "29xx-100")]
     Sc29xx100,
 }
@@ -149,6 +157,9 @@ impl ProfileConfig {
     }
 }
 
+/// Bytes of a layout record ([`BufferLayout::to_record`]).
+pub const LAYOUT_RECORD_LEN: usize = 14;
+
 /// A validated layout: sensor model, points per profile and profile configuration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct BufferLayout {
@@ -225,6 +236,59 @@ impl BufferLayout {
         BufferLayout::new(self.model, points, config)
     }
 
+    /// The layout as its 14-byte record, which the emulator link's status and the
+    /// recording header both carry (little endian): the model's SDK type (u16), points per
+    /// profile (u16), the configuration's SDK code (u8), one byte the container uses for
+    /// itself (`spare`), then the partial window's start point, start point data, point
+    /// count and data width (u16 each; 0 for a full profile).
+    pub fn to_record(&self, spare: u8) -> [u8; LAYOUT_RECORD_LEN] {
+        let p = match self.config {
+            ProfileConfig::Profile => PartialProfile {
+                start_point: 0,
+                start_point_data: 0,
+                point_count: 0,
+                point_data_width: 0,
+            },
+            ProfileConfig::Partial(p) => p,
+        };
+        let mut r = [0u8; LAYOUT_RECORD_LEN];
+        r[0..2].copy_from_slice(&self.model.sdk_type().to_le_bytes());
+        r[2..4].copy_from_slice(&self.points.to_le_bytes());
+        r[4] = self.config.sdk_code();
+        r[5] = spare;
+        for (i, v) in [
+            p.start_point,
+            p.start_point_data,
+            p.point_count,
+            p.point_data_width,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            r[6 + 2 * i..8 + 2 * i].copy_from_slice(&v.to_le_bytes());
+        }
+        r
+    }
+
+    /// A layout from its record ([`BufferLayout::to_record`]), checked as [`BufferLayout::new`]
+    /// checks it, with the record's spare byte.
+    pub fn from_record(r: &[u8; LAYOUT_RECORD_LEN]) -> Result<(Self, u8), LayoutError> {
+        let u16_at = |i: usize| u16::from_le_bytes([r[i], r[i + 1]]);
+        let model = SensorModel::from_sdk_type(u16_at(0))?;
+        let config = match r[4] {
+            1 => ProfileConfig::Profile,
+            5 => ProfileConfig::Partial(PartialProfile {
+                start_point: u16_at(6),
+                start_point_data: u16_at(8),
+                point_count: u16_at(10),
+                point_data_width: u16_at(12),
+            }),
+            other => return Err(LayoutError::UnknownConfig(other)),
+        };
+        Ok((BufferLayout::new(model, u16_at(2), config)?, r[5]))
+    }
+
+    /// The sensor model.
     pub fn model(&self) -> SensorModel {
         self.model
     }
@@ -234,6 +298,7 @@ impl BufferLayout {
         self.points
     }
 
+    /// The profile configuration.
     pub fn config(&self) -> ProfileConfig {
         self.config
     }
@@ -316,6 +381,7 @@ pub fn check_points(points: u16) -> Result<(), LayoutError> {
 pub struct Reflection(u8);
 
 impl Reflection {
+    /// The first reflection (index 0).
     pub const FIRST: Reflection = Reflection(0);
 
     /// Reflection `index` (0..=3), `None` beyond the fourth.
@@ -323,6 +389,7 @@ impl Reflection {
         (usize::from(index) < REFLECTIONS).then_some(Reflection(index))
     }
 
+    /// Index of the reflection (0..=3).
     pub fn index(&self) -> u8 {
         self.0
     }

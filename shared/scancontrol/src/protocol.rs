@@ -20,7 +20,7 @@
 //! | 0x03 | `ERROR`     | server → client, reply       | code:u16, UTF-8 message |
 //! | 0x04 | `PROFILE`   | server → client, while streaming | one profile buffer (`status.layout.buffer_len()` bytes) |
 //! | 0x10 | `QUERY`     | client → server | — |
-//! | 0x11 | `SET_POINTS`| client → server | points per profile:u16 (160..=1280, step 160) |
+//! | 0x11 | `SET_POINTS`| client → server | points per profile:u16 (160, 320, 640 or 1280) |
 //! | 0x12 | `SET_RATE`  | client → server | profiles per second:f64 (0 < rate ≤ 2000) |
 //! | 0x13 | `START`     | client → server | — |
 //! | 0x14 | `STOP`      | client → server | — |
@@ -54,9 +54,7 @@
 
 use thiserror::Error;
 
-use crate::layout::{
-    BufferLayout, LayoutError, PartialProfile, ProfileConfig, SensorModel, check_points,
-};
+use crate::layout::{BufferLayout, LAYOUT_RECORD_LEN, LayoutError, check_points};
 
 /// Version of this framing, sent in every status.
 pub const PROTOCOL_VERSION: u16 = 1;
@@ -72,12 +70,21 @@ const STATUS_LEN: usize = 28;
 /// Bytes that are not a frame of this protocol.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum FrameError {
+    /// A length field of 0 or above [`MAX_FRAME_LEN`].
     #[error("frame length {0} is 0 or above {MAX_FRAME_LEN}")]
     Length(u32),
+    /// A frame kind this protocol does not define.
     #[error("unknown frame kind {0:#04x}")]
     Kind(u8),
+    /// A payload that does not fit its frame kind.
     #[error("frame kind {kind:#04x}: {reason}")]
-    Payload { kind: u8, reason: String },
+    Payload {
+        /// The frame kind.
+        kind: u8,
+        /// What is wrong with the payload.
+        reason: String,
+    },
+    /// A status whose layout the SDK would refuse.
     #[error("status frame: {0}")]
     Layout(#[from] LayoutError),
 }
@@ -85,16 +92,24 @@ pub enum FrameError {
 /// Why the server refused a request.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ErrorCode {
+    /// 1: malformed request.
     Malformed,
+    /// 2: points per profile out of range.
     Points,
+    /// 3: rate out of range.
     Rate,
+    /// 4: request not understood.
     Unsupported,
+    /// 5: not allowed while streaming.
     State,
+    /// 6: another client holds the sensor.
     Busy,
+    /// A code this crate does not know.
     Other(u16),
 }
 
 impl ErrorCode {
+    /// The code sent on the wire.
     pub fn code(self) -> u16 {
         match self {
             ErrorCode::Malformed => 1,
@@ -107,6 +122,7 @@ impl ErrorCode {
         }
     }
 
+    /// The error code of a wire code ([`ErrorCode::Other`] for an unknown one).
     pub fn from_code(code: u16) -> Self {
         match code {
             1 => ErrorCode::Malformed,
@@ -123,8 +139,11 @@ impl ErrorCode {
 /// The emulated sensor's state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Status {
+    /// Layout of the profile buffers the sensor sends.
     pub layout: BufferLayout,
+    /// Profile rate, profiles per second.
     pub rate_hz: f64,
+    /// Whether the sensor is sending profiles.
     pub streaming: bool,
     /// Shutter close to the buffer leaving the sensor, µs.
     pub latency_us: u32,
@@ -141,7 +160,7 @@ pub fn check_rate(rate_hz: f64) -> Result<(), String> {
     }
 }
 
-/// Checks points per profile (160..=1280 in steps of 160).
+/// Checks points per profile (160, 320, 640 or 1280).
 pub fn check_points_per_profile(points: u16) -> Result<(), String> {
     check_points(points).map_err(|e| e.to_string())
 }
@@ -149,14 +168,28 @@ pub fn check_points_per_profile(points: u16) -> Result<(), String> {
 /// One frame of the emulator link.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Frame {
+    /// `HELLO`: the server's first frame, with its status.
     Hello(Status),
+    /// `STATUS`: the state after a request.
     Status(Status),
-    Error { code: ErrorCode, message: String },
+    /// `ERROR`: a refused request.
+    Error {
+        /// Why the request was refused.
+        code: ErrorCode,
+        /// Human-readable explanation.
+        message: String,
+    },
+    /// `PROFILE`: one profile buffer, in the sensor's byte layout.
     Profile(Vec<u8>),
+    /// `QUERY`: asks for the status.
     Query,
+    /// `SET_POINTS`: sets points per profile.
     SetPoints(u16),
+    /// `SET_RATE`: sets the profile rate, profiles per second.
     SetRate(f64),
+    /// `START`: starts streaming profiles.
     Start,
+    /// `STOP`: stops streaming profiles.
     Stop,
 }
 
@@ -179,28 +212,8 @@ fn put_header(out: &mut Vec<u8>, kind: u8, payload_len: usize) {
 }
 
 fn put_status(out: &mut Vec<u8>, s: &Status) {
-    let p = match s.layout.config() {
-        ProfileConfig::Profile => PartialProfile {
-            start_point: 0,
-            start_point_data: 0,
-            point_count: 0,
-            point_data_width: 0,
-        },
-        ProfileConfig::Partial(p) => p,
-    };
     out.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
-    out.extend_from_slice(&s.layout.model().sdk_type().to_le_bytes());
-    out.extend_from_slice(&s.layout.points().to_le_bytes());
-    out.push(s.layout.config().sdk_code());
-    out.push(u8::from(s.streaming));
-    for v in [
-        p.start_point,
-        p.start_point_data,
-        p.point_count,
-        p.point_data_width,
-    ] {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
+    out.extend_from_slice(&s.layout.to_record(u8::from(s.streaming)));
     out.extend_from_slice(&s.rate_hz.to_le_bytes());
     out.extend_from_slice(&s.latency_us.to_le_bytes());
 }
@@ -220,18 +233,10 @@ fn get_status(kind: u8, b: &[u8]) -> Result<Status, FrameError> {
             u16_at(0)
         )));
     }
-    let model = SensorModel::from_sdk_type(u16_at(2))?;
-    let config = match b[6] {
-        1 => ProfileConfig::Profile,
-        5 => ProfileConfig::Partial(PartialProfile {
-            start_point: u16_at(8),
-            start_point_data: u16_at(10),
-            point_count: u16_at(12),
-            point_data_width: u16_at(14),
-        }),
-        other => return Err(LayoutError::UnknownConfig(other).into()),
-    };
-    let streaming = match b[7] {
+    let mut record = [0u8; LAYOUT_RECORD_LEN];
+    record.copy_from_slice(&b[2..2 + LAYOUT_RECORD_LEN]);
+    let (layout, streaming) = BufferLayout::from_record(&record)?;
+    let streaming = match streaming {
         0 => false,
         1 => true,
         other => return Err(bad(format!("streaming flag {other}"))),
@@ -242,7 +247,7 @@ fn get_status(kind: u8, b: &[u8]) -> Result<Status, FrameError> {
     let rate_hz = f64::from_le_bytes(rate);
     check_rate(rate_hz).map_err(bad)?;
     Ok(Status {
-        layout: BufferLayout::new(model, u16_at(4), config)?,
+        layout,
         rate_hz,
         streaming,
         latency_us,
@@ -380,6 +385,7 @@ pub fn parse_frame(bytes: &[u8]) -> Result<Option<(Frame, usize)>, FrameError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::layout::{ProfileConfig, SensorModel};
 
     fn status() -> Status {
         Status {

@@ -33,7 +33,7 @@ use std::io::{self, Read, Write};
 
 use thiserror::Error;
 
-use crate::layout::{BufferLayout, LayoutError, PartialProfile, ProfileConfig, SensorModel};
+use crate::layout::{BufferLayout, LAYOUT_RECORD_LEN, LayoutError};
 
 /// First bytes of every recording.
 pub const MAGIC: [u8; 8] = *b"LGSCPROF";
@@ -45,48 +45,49 @@ const STAMP_LEN: usize = 8;
 /// A recording that cannot be written or read.
 #[derive(Debug, Error)]
 pub enum RecordingError {
+    /// Reading or writing the underlying stream failed.
     #[error("recording I/O: {0}")]
     Io(#[from] io::Error),
+    /// The file does not start with [`MAGIC`] (the bytes found).
     #[error("not a layerguard profile recording (magic {0:02x?})")]
     Magic([u8; 8]),
+    /// A format version other than [`VERSION`].
     #[error("recording format version {0}; this build reads version {VERSION}")]
     Version(u16),
+    /// A header whose length fields are inconsistent, and how.
     #[error("recording header: {0}")]
     Header(String),
+    /// A header whose layout the SDK would refuse.
     #[error("recording header: {0}")]
     Layout(#[from] LayoutError),
+    /// The file ends inside the header or a record.
     #[error("recording truncated in {what} (record {record}): {have} of {need} bytes")]
     Truncated {
+        /// The part cut short: the header, a record's time or a record's buffer.
         what: &'static str,
+        /// Index of the record cut short (from 0).
         record: u64,
+        /// Bytes present.
         have: usize,
+        /// Bytes the part needs.
         need: usize,
     },
+    /// A buffer to write that is not the layout's length.
     #[error("record of {got} bytes in a recording of {expected}-byte buffers")]
-    BufferLength { expected: usize, got: usize },
+    BufferLength {
+        /// Bytes of the layout's buffers.
+        expected: usize,
+        /// Bytes of the buffer given.
+        got: usize,
+    },
 }
 
 fn header_bytes(layout: &BufferLayout, latency: std::time::Duration) -> [u8; HEADER_LEN] {
     let mut h = [0u8; HEADER_LEN];
-    let partial = match layout.config() {
-        ProfileConfig::Profile => PartialProfile {
-            start_point: 0,
-            start_point_data: 0,
-            point_count: 0,
-            point_data_width: 0,
-        },
-        ProfileConfig::Partial(p) => p,
-    };
     h[0..8].copy_from_slice(&MAGIC);
     h[8..10].copy_from_slice(&VERSION.to_le_bytes());
     h[10..12].copy_from_slice(&(HEADER_LEN as u16).to_le_bytes());
-    h[12..14].copy_from_slice(&layout.model().sdk_type().to_le_bytes());
-    h[14..16].copy_from_slice(&layout.points().to_le_bytes());
-    h[16] = layout.config().sdk_code();
-    h[18..20].copy_from_slice(&partial.start_point.to_le_bytes());
-    h[20..22].copy_from_slice(&partial.start_point_data.to_le_bytes());
-    h[22..24].copy_from_slice(&partial.point_count.to_le_bytes());
-    h[24..26].copy_from_slice(&partial.point_data_width.to_le_bytes());
+    h[12..26].copy_from_slice(&layout.to_record(0));
     let latency_10us = u16::try_from(latency.as_micros() / 10).unwrap_or(u16::MAX);
     h[26..28].copy_from_slice(&latency_10us.to_le_bytes());
     let len = u32::try_from(layout.buffer_len()).unwrap_or(u32::MAX);
@@ -112,18 +113,9 @@ fn parse_header(
             u16_at(10)
         )));
     }
-    let model = SensorModel::from_sdk_type(u16_at(12))?;
-    let config = match h[16] {
-        1 => ProfileConfig::Profile,
-        5 => ProfileConfig::Partial(PartialProfile {
-            start_point: u16_at(18),
-            start_point_data: u16_at(20),
-            point_count: u16_at(22),
-            point_data_width: u16_at(24),
-        }),
-        other => return Err(LayoutError::UnknownConfig(other).into()),
-    };
-    let layout = BufferLayout::new(model, u16_at(14), config)?;
+    let mut record = [0u8; LAYOUT_RECORD_LEN];
+    record.copy_from_slice(&h[12..26]);
+    let (layout, _) = BufferLayout::from_record(&record)?;
     let len = u32::from_le_bytes([h[28], h[29], h[30], h[31]]);
     if usize::try_from(len).ok() != Some(layout.buffer_len()) {
         return Err(RecordingError::Header(format!(
@@ -177,10 +169,12 @@ impl<W: Write> RecordingWriter<W> {
         Ok(())
     }
 
+    /// The layout of every buffer in this recording.
     pub fn layout(&self) -> &BufferLayout {
         &self.layout
     }
 
+    /// Records written so far.
     pub fn records(&self) -> u64 {
         self.records
     }
@@ -195,7 +189,9 @@ impl<W: Write> RecordingWriter<W> {
 /// One recorded profile.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Record {
+    /// Host arrival time, ns since the UNIX epoch.
     pub arrival_ns: u64,
+    /// The profile buffer, bytes as received.
     pub buffer: Vec<u8>,
 }
 
@@ -308,6 +304,7 @@ mod tests {
     use crate::clock::ClockMapper;
     use crate::codec::{RawRecord, decode, encode_into};
     use crate::layout::Reflection;
+    use crate::layout::SensorModel;
     use crate::trailer::{CycleTime, Trailer};
 
     fn layout() -> BufferLayout {

@@ -87,15 +87,25 @@ pub enum RateError {
         "{requested} profiles/s is above the {max} profiles/s of measuring field {field}; \
          the nearest rate it runs is {max}"
     )]
-    AboveField { requested: f64, field: u8, max: f64 },
+    AboveField {
+        /// Rate asked for, profiles per second.
+        requested: f64,
+        /// The measuring field.
+        field: u8,
+        /// The field's highest rate, profiles per second.
+        max: f64,
+    },
     /// The shutter alone takes longer than the period.
     #[error(
         "{requested} profiles/s with a {shutter_us} µs shutter: shutter + idle (at least 10 µs) \
          allows at most {max:.1} profiles/s"
     )]
     Shutter {
+        /// Rate asked for, profiles per second.
         requested: f64,
+        /// Shutter time, µs (rounded up to 10 µs).
         shutter_us: u32,
+        /// Highest rate with this shutter, profiles per second.
         max: f64,
     },
     /// Slower than the longest shutter and idle times allow.
@@ -103,13 +113,21 @@ pub enum RateError {
         "{requested} profiles/s is below the slowest rate, {min:.2} profiles/s (shutter + idle \
          at most 2 x 40.95 ms)"
     )]
-    TooSlow { requested: f64, min: f64 },
+    TooSlow {
+        /// Rate asked for, profiles per second.
+        requested: f64,
+        /// Slowest rate with this shutter, profiles per second.
+        min: f64,
+    },
     /// One profile per frame cannot go this fast.
     #[error(
         "{requested} profiles/s needs container transmission (one profile per frame runs up \
          to {MAX_FRAME_PER_PROFILE_HZ} profiles/s)"
     )]
-    NeedsContainer { requested: f64 },
+    NeedsContainer {
+        /// Rate asked for, profiles per second.
+        requested: f64,
+    },
     /// Not a positive finite number.
     #[error("{0} profiles/s is not a rate")]
     NotARate(f64),

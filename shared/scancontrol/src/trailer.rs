@@ -30,14 +30,28 @@ use crate::layout::TRAILER_BYTES;
 /// A trailer that cannot be read, or a timestamp that cannot be built.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum TrailerError {
+    /// The trailer bytes are not exactly 16 (the length given).
     #[error("trailer needs {TRAILER_BYTES} bytes, got {0}")]
     Length(usize),
+    /// A seconds count of 128 or more.
     #[error("timestamp has seconds count {0} (must be < 128)")]
     Seconds(u8),
+    /// A cycle count of 8000 or more.
     #[error("{which} timestamp has cycle count {cycles} (must be < 8000)")]
-    CycleCount { which: &'static str, cycles: u16 },
+    CycleCount {
+        /// Which timestamp, as the message names it.
+        which: &'static str,
+        /// The cycle count given.
+        cycles: u16,
+    },
+    /// A cycle offset of 3072 or more.
     #[error("{which} timestamp has cycle offset {offset} (must be < 3072)")]
-    CycleOffset { which: &'static str, offset: u16 },
+    CycleOffset {
+        /// Which timestamp, as the message names it.
+        which: &'static str,
+        /// The cycle offset given.
+        offset: u16,
+    },
 }
 
 /// Cycles per second of the 1394 cycle timer.
@@ -60,6 +74,8 @@ pub struct CycleTime {
 }
 
 impl CycleTime {
+    /// A reading from its seconds count (< 128), cycle count (< 8000) and cycle offset
+    /// (< 3072).
     pub fn new(seconds: u8, cycles: u16, offset: u16) -> Result<Self, TrailerError> {
         if seconds >= 128 {
             return Err(TrailerError::Seconds(seconds));
@@ -134,12 +150,15 @@ impl CycleTime {
             + f64::from(self.offset) / 24_576_000.0
     }
 
+    /// Seconds count (0–127).
     pub fn seconds(self) -> u8 {
         self.seconds
     }
+    /// Cycle count within the second (125 µs each).
     pub fn cycles(self) -> u16 {
         self.cycles
     }
+    /// Cycle offset within the cycle (1/24.576 MHz each).
     pub fn offset(self) -> u16 {
         self.offset
     }
@@ -202,9 +221,11 @@ impl Trailer {
     pub fn profile_counter(&self) -> u32 {
         self.profile_counter
     }
+    /// Sensor-clock time at which the shutter opened (bytes 4–7).
     pub fn shutter_open(&self) -> CycleTime {
         self.shutter_open
     }
+    /// Sensor-clock time at which the shutter closed (bytes 12–15).
     pub fn shutter_close(&self) -> CycleTime {
         self.shutter_close
     }

@@ -8,6 +8,7 @@
 //!   timestamp in wall-clock ns since the UNIX epoch, and a per-publisher sequence number).
 //! - [`codec`]: [`encode`]/[`decode`]: a 3-byte envelope (protocol version, message kind) and
 //!   a postcard body. Bad bytes give a [`DecodeError`], never a panic.
+//! - [`time`]: the one clock ([`now_ns`]) and UTC civil dates.
 //! - [`points`]: point arrays packed as little-endian `f32` inside `serde_bytes` buffers
 //!   (about 4x faster to encode and decode than a serde `Vec<f32>`).
 //!
@@ -19,15 +20,9 @@ pub mod codec;
 pub mod keys;
 pub mod msg;
 pub mod points;
+pub mod time;
 
 pub use codec::{DecodeError, Message, PROTOCOL_VERSION, decode, encode};
 pub use keys::{CellError, CellId, Topic};
 pub use nalgebra;
-
-/// Wall-clock time in nanoseconds since the UNIX epoch: the one clock every timestamp uses.
-pub fn now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
-        .unwrap_or(0)
-}
+pub use time::now_ns;

@@ -49,12 +49,16 @@ pub use server::{Emulator, RunStats};
 /// Why the emulator cannot start or run.
 #[derive(Debug, thiserror::Error)]
 pub enum EmulatorError {
+    /// The configuration is invalid (what is wrong).
     #[error("emulator config: {0}")]
     Config(String),
+    /// The scene or its scanner parameters are unusable.
     #[error("scene: {0}")]
     Scene(#[from] layerguard_synth::SynthError),
+    /// The sensor's buffer layout is invalid.
     #[error("sensor layout: {0}")]
     Layout(#[from] layerguard_scancontrol::LayoutError),
+    /// A socket or file operation failed.
     #[error("I/O: {0}")]
     Io(#[from] std::io::Error),
 }

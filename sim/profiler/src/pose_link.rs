@@ -56,7 +56,9 @@ pub struct PoseSample {
 /// One line of the sim link.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum LinkLine {
+    /// `POSE`: a timed TCP pose.
     Pose(PoseSample),
+    /// `END`: the path is done, at this host time (ns since the UNIX epoch).
     End(u64),
 }
 
@@ -64,7 +66,9 @@ pub enum LinkLine {
 #[derive(Debug, Clone, PartialEq, Error)]
 #[error("sim link line {line:?}: {reason}")]
 pub struct LineError {
+    /// The line (at most its first 80 characters).
     pub line: String,
+    /// What is wrong with it.
     pub reason: String,
 }
 
@@ -119,6 +123,7 @@ pub fn parse_line(line: &str) -> Result<LinkLine, LineError> {
 /// What the track knows about one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PoseAt {
+    /// The TCP pose at that instant, `T_T^W`, mm.
     Pose(Isometry3<f64>),
     /// Newer than every sample while the link is up: wait for the next one.
     NotYet,
@@ -141,6 +146,8 @@ pub struct PoseTrack {
 }
 
 impl PoseTrack {
+    /// An empty track; instants between samples farther apart than `max_sample_gap` are
+    /// stale.
     pub fn new(max_sample_gap: Duration) -> Self {
         PoseTrack {
             state: Mutex::new(TrackState::default()),
@@ -179,6 +186,7 @@ impl PoseTrack {
         self.lock().ended = true;
     }
 
+    /// Records whether the link is up; a drop also clears `END`.
     pub fn set_connected(&self, connected: bool) {
         let mut s = self.lock();
         s.connected = connected;

@@ -18,7 +18,9 @@ use crate::EmulatorError;
 /// slightly wrong rate, and wraps every 128 s in the trailer, as the real one.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorClock {
+    /// Host time of power-up, ns since the UNIX epoch.
     pub power_up_host_ns: u64,
+    /// Rate error of the sensor clock, ppm (positive runs fast).
     pub drift_ppm: f64,
 }
 
@@ -77,6 +79,7 @@ impl EmulatedSensor {
         })
     }
 
+    /// The buffer layout the head encodes.
     pub fn layout(&self) -> &BufferLayout {
         &self.layout
     }

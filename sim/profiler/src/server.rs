@@ -145,6 +145,7 @@ impl Emulator {
         })
     }
 
+    /// The emulated sensor model.
     pub fn model(&self) -> SensorModel {
         self.layout.model()
     }

@@ -74,8 +74,8 @@ pub mod tsai;
 use nalgebra::{Isometry3, Matrix3, Point3, SymmetricEigen, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
-pub use sphere::{SphereInput, SphereParams, SphereScan, sphere};
-pub use tsai::{PosePair, TsaiInput, TsaiParams, tsai_lenz};
+pub use sphere::{SphereInput, SphereParams, SphereScan, ValidSphereParams, sphere};
+pub use tsai::{PosePair, TsaiInput, TsaiParams, ValidTsaiParams, tsai_lenz};
 
 /// Why a calibration was refused.
 #[derive(Debug, thiserror::Error, PartialEq)]

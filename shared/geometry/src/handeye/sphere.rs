@@ -76,6 +76,18 @@ impl Default for SphereParams {
     }
 }
 
+/// Sphere calibration parameters that passed [`SphereParams::check`]: what the calibration takes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ValidSphereParams(SphereParams);
+
+impl std::ops::Deref for ValidSphereParams {
+    type Target = SphereParams;
+
+    fn deref(&self) -> &SphereParams {
+        &self.0
+    }
+}
+
 impl SphereParams {
     /// Sets [`SphereParams::min_scans`].
     pub fn min_scans(mut self, n: usize) -> Self {
@@ -102,7 +114,7 @@ impl SphereParams {
     }
 
     /// Checks the ranges.
-    pub fn check(&self) -> Result<(), HandEyeError> {
+    pub fn check(self) -> Result<ValidSphereParams, HandEyeError> {
         if self.min_scans < 3 {
             return Err(HandEyeError::InvalidParams {
                 name: "min_scans",
@@ -151,7 +163,8 @@ impl SphereParams {
             0.0,
             1.0,
             "a fraction in (0, 1)",
-        )
+        )?;
+        Ok(ValidSphereParams(self))
     }
 }
 
@@ -367,9 +380,8 @@ pub fn sphere(
     scans: &[SphereScan],
     radius_mm: f64,
     initial: &Isometry3<f64>,
-    params: &SphereParams,
+    params: &ValidSphereParams,
 ) -> Result<Calibration, HandEyeError> {
-    params.check()?;
     if !(radius_mm.is_finite() && radius_mm > 0.0) {
         return Err(HandEyeError::InvalidRadius(radius_mm));
     }
@@ -534,7 +546,13 @@ mod tests {
         let x = mount();
         // Noise: robot 0.01 mm and 0.002° per axis, profile depth 0.01 mm.
         let data = scans(&mut rng, &x, 24, (0.01, 0.002, 0.01));
-        let cal = sphere(&data, RADIUS, &rough(&x), &SphereParams::default()).expect("calibrates");
+        let cal = sphere(
+            &data,
+            RADIUS,
+            &rough(&x),
+            &SphereParams::default().check().expect("params"),
+        )
+        .expect("calibrates");
         let (dt, dr) = distance(&cal.sensor_in_tcp, &x);
         assert!(dt < 0.1 && dr < 0.05, "error {dt:.4} mm {dr:.4}°");
         let centre = cal.sphere_centre_mm.expect("centre");
@@ -554,7 +572,13 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(8);
         let x = mount();
         let data = scans(&mut rng, &x, 8, (0.0, 0.0, 0.0));
-        let cal = sphere(&data, RADIUS, &rough(&x), &SphereParams::default()).expect("calibrates");
+        let cal = sphere(
+            &data,
+            RADIUS,
+            &rough(&x),
+            &SphereParams::default().check().expect("params"),
+        )
+        .expect("calibrates");
         let (dt, dr) = distance(&cal.sensor_in_tcp, &x);
         assert!(dt < 1e-8 && dr < 1e-8, "{dt} {dr}");
     }
@@ -577,7 +601,7 @@ mod tests {
     fn degenerate_input_is_refused_with_the_reason() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let x = mount();
-        let p = SphereParams::default();
+        let p = SphereParams::default().check().expect("params");
         let data = scans(&mut rng, &x, 8, (0.0, 0.0, 0.0));
         assert_eq!(
             sphere(&data[..3], RADIUS, &x, &p),
@@ -625,7 +649,7 @@ mod tests {
             Err(HandEyeError::NotFinite(_))
         ));
         assert!(matches!(
-            sphere(&data, RADIUS, &x, &p.clone().min_points_per_scan(2)),
+            SphereParams::default().min_points_per_scan(2).check(),
             Err(HandEyeError::InvalidParams { .. })
         ));
     }

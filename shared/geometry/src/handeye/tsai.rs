@@ -54,6 +54,18 @@ impl Default for TsaiParams {
     }
 }
 
+/// Tsai–Lenz parameters that passed [`TsaiParams::check`]: what the calibration takes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ValidTsaiParams(TsaiParams);
+
+impl std::ops::Deref for ValidTsaiParams {
+    type Target = TsaiParams;
+
+    fn deref(&self) -> &TsaiParams {
+        &self.0
+    }
+}
+
 impl TsaiParams {
     /// Sets [`TsaiParams::min_rotation_deg`].
     pub fn min_rotation_deg(mut self, deg: f64) -> Self {
@@ -68,7 +80,7 @@ impl TsaiParams {
     }
 
     /// Checks the ranges: rotation in (0°, 180°), spread in (0°, 90°).
-    pub fn check(&self) -> Result<(), HandEyeError> {
+    pub fn check(self) -> Result<ValidTsaiParams, HandEyeError> {
         check_range(
             "min_rotation_deg",
             self.min_rotation_deg,
@@ -82,7 +94,8 @@ impl TsaiParams {
             0.0,
             90.0,
             "an angle in (0°, 90°)",
-        )
+        )?;
+        Ok(ValidTsaiParams(self))
     }
 }
 
@@ -142,8 +155,10 @@ fn rotation_misfit(motions: &[Motion], rx: &UnitQuaternion<f64>) -> f64 {
 
 /// `T_S^T` from pose pairs by Tsai–Lenz, with the residuals of `AX = XB` over the station
 /// pairs used.
-pub fn tsai_lenz(pairs: &[PosePair], params: &TsaiParams) -> Result<Calibration, HandEyeError> {
-    params.check()?;
+pub fn tsai_lenz(
+    pairs: &[PosePair],
+    params: &ValidTsaiParams,
+) -> Result<Calibration, HandEyeError> {
     if pairs.len() < 3 {
         return Err(HandEyeError::TooFewPoses {
             got: pairs.len(),
@@ -297,7 +312,8 @@ mod tests {
         for x in mounts {
             // Noise: 0.01 mm and 0.003° on each robot pose, 0.01 mm and 0.003° on each measured target pose.
             let pairs = stations(&mut rng, &x, 20, (0.01, 0.003));
-            let cal = tsai_lenz(&pairs, &TsaiParams::default()).expect("calibrates");
+            let cal = tsai_lenz(&pairs, &TsaiParams::default().check().expect("params"))
+                .expect("calibrates");
             let (dt, dr) = distance(&cal.sensor_in_tcp, &x);
             assert!(dt < 0.1 && dr < 0.05, "error {dt:.4} mm {dr:.4}° for {x:?}");
             let Residuals::Motion {
@@ -325,7 +341,8 @@ mod tests {
             UnitQuaternion::from_euler_angles(2.9, 0.1, -0.7),
         );
         let pairs = stations(&mut rng, &x, 4, (0.0, 0.0));
-        let cal = tsai_lenz(&pairs, &TsaiParams::default()).expect("calibrates");
+        let cal =
+            tsai_lenz(&pairs, &TsaiParams::default().check().expect("params")).expect("calibrates");
         let (dt, dr) = distance(&cal.sensor_in_tcp, &x);
         assert!(dt < 1e-6 && dr < 1e-7, "{dt} {dr}");
     }
@@ -336,7 +353,7 @@ mod tests {
         let x = Isometry3::translation(50.0, 0.0, 100.0);
         let pairs = stations(&mut rng, &x, 6, (0.0, 0.0));
         assert_eq!(
-            tsai_lenz(&pairs[..2], &TsaiParams::default()),
+            tsai_lenz(&pairs[..2], &TsaiParams::default().check().expect("params")),
             Err(HandEyeError::TooFewPoses { got: 2, need: 3 })
         );
 
@@ -354,7 +371,7 @@ mod tests {
                 }
             })
             .collect();
-        let err = tsai_lenz(&about_z, &TsaiParams::default()).unwrap_err();
+        let err = tsai_lenz(&about_z, &TsaiParams::default().check().expect("params")).unwrap_err();
         assert!(matches!(err, HandEyeError::SingleAxis { .. }), "{err}");
         assert!(err.to_string().contains("one axis"));
 
@@ -369,15 +386,12 @@ mod tests {
             })
             .collect();
         assert!(matches!(
-            tsai_lenz(&shifted, &TsaiParams::default()),
+            tsai_lenz(&shifted, &TsaiParams::default().check().expect("params")),
             Err(HandEyeError::TooFewMotions { .. })
         ));
 
-        let bad = TsaiParams::default().min_axis_spread_deg(f64::NAN);
-        assert!(matches!(
-            tsai_lenz(&pairs, &bad),
-            Err(HandEyeError::InvalidParams { .. })
-        ));
+        let bad = TsaiParams::default().min_axis_spread_deg(f64::NAN).check();
+        assert!(matches!(bad, Err(HandEyeError::InvalidParams { .. })));
     }
 
     #[test]

@@ -30,15 +30,25 @@ const HEADER: usize = 8;
 /// Status codes of an ack (GigE Vision 2.0, table 19-1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Status {
+    /// `0x0000`: the command was executed.
     Success,
+    /// `0x8001`: the device does not support the command.
     NotImplemented,
+    /// `0x8002`: a parameter of the command is invalid or out of range.
     InvalidParameter,
+    /// `0x8003`: the address does not exist on the device.
     InvalidAddress,
+    /// `0x8004`: the address cannot be written.
     WriteProtect,
+    /// `0x8005`: an address or size that is not aligned.
     BadAlignment,
+    /// `0x8006`: the address cannot be accessed now (e.g. another application has control).
     AccessDenied,
+    /// `0x8007`: the device is busy and cannot serve the request.
     Busy,
+    /// `0x800C`: the requested packet is no longer available.
     PacketUnavailable,
+    /// `0x800F`: the device's current configuration does not allow the request.
     WrongConfig,
 }
 
@@ -63,22 +73,34 @@ impl Status {
 /// A command packet.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Command {
+    /// DISCOVERY: asks for the device's bootstrap identity.
     Discovery,
+    /// READREG: reads the registers at these addresses.
     ReadReg(Vec<u32>),
+    /// WRITEREG: writes these (address, value) pairs.
     WriteReg(Vec<(u32, u32)>),
+    /// READMEM: reads a block of memory.
     ReadMem {
+        /// First byte address.
         address: u32,
+        /// Bytes to read (4 to 512, a multiple of 4).
         count: u16,
     },
+    /// WRITEMEM: writes a block of memory.
     WriteMem {
+        /// First byte address.
         address: u32,
+        /// Bytes to write (4 to 512, a multiple of 4).
         data: Vec<u8>,
     },
     /// Packets `first..=last` of block `block_id` again (ids of 16/24 bits, or 64/32 with
     /// the extended-id flag).
     PacketResend {
+        /// Block (frame) whose packets are wanted.
         block_id: u64,
+        /// First packet id wanted.
         first: u32,
+        /// Last packet id wanted.
         last: u32,
     },
     /// A command this device does not implement (answered `NotImplemented`).
@@ -88,7 +110,9 @@ pub enum Command {
 /// A command with its header fields.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Request {
+    /// The command and its payload.
     pub command: Command,
+    /// Request id, echoed in the ack.
     pub req_id: u16,
     /// The sender wants an ack.
     pub ack_required: bool,
@@ -97,14 +121,28 @@ pub struct Request {
 /// Bytes that are no GVCP command.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum ParseError {
+    /// A datagram shorter than the header (its length).
     #[error("{0} bytes: shorter than the 8-byte GVCP header")]
     Short(usize),
+    /// A first byte other than the GVCP key `0x42`.
     #[error("key {0:#04x} is not GVCP's 0x42")]
     Key(u8),
+    /// Fewer payload bytes than the header declares.
     #[error("payload length {declared} declared, {got} bytes present")]
-    Length { declared: usize, got: usize },
+    Length {
+        /// Payload length in the header.
+        declared: usize,
+        /// Payload bytes present.
+        got: usize,
+    },
+    /// A payload that does not fit its command.
     #[error("command {command:#06x}: {reason}")]
-    Payload { command: u16, reason: &'static str },
+    Payload {
+        /// The command code.
+        command: u16,
+        /// What is wrong with the payload.
+        reason: &'static str,
+    },
 }
 
 fn be32(b: &[u8]) -> u32 {

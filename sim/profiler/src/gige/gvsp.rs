@@ -29,9 +29,13 @@ const IMAGE: u16 = 0x0001;
 pub struct Image {
     /// Device timestamp, ticks (ns here).
     pub timestamp: u64,
+    /// PFNC pixel format ([`MONO8`] or [`MONO16`]).
     pub pixel_format: u32,
+    /// Width, pixels.
     pub width: u32,
+    /// Height, lines.
     pub height: u32,
+    /// The image's bytes.
     pub data: Vec<u8>,
 }
 

@@ -78,8 +78,8 @@ enum StreamCmd {
     Resend { block: u16, first: u32, last: u32 },
 }
 
-/// Binds the device's sockets (an error if the address is not this host's or port 3956
-/// is taken there).
+/// The emulated GigE Vision device: its control (GVCP), discovery and stream (GVSP)
+/// sockets and its register map.
 pub struct Device {
     control: UdpSocket,
     discovery: Option<UdpSocket>,
@@ -89,6 +89,9 @@ pub struct Device {
 }
 
 impl Device {
+    /// Binds GVCP on port 3956 of `config.address`, the discovery socket if enabled, and
+    /// the stream socket, for a device of `model` (an error if the address is not this
+    /// host's or port 3956 is taken there).
     pub fn bind(
         config: &GigeConfig,
         model: layerguard_scancontrol::SensorModel,

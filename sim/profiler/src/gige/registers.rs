@@ -51,8 +51,12 @@ use layerguard_scancontrol::registers::{
     FIELD, IDLE, MODE_CSR, REARRANGEMENT, SHUTTER, TRANSMISSION_MODE, points_of_mode,
 };
 
+/// GigE Vision bootstrap: stream channel 0 port (SCP0), the host port GVSP goes to
+/// (bits 15–0).
 pub const SCP_PORT: u32 = 0x0D00;
+/// GigE Vision bootstrap: stream channel 0 packet size (SCPS0), bytes in bits 15–0.
 pub const SCPS: u32 = 0x0D04;
+/// GigE Vision bootstrap: stream channel 0 destination address (SCDA0), the host's IPv4.
 pub const SCDA: u32 = 0x0D18;
 
 /// Offsets of the view registers.
@@ -74,13 +78,18 @@ mod view {
 /// Who the device is.
 #[derive(Debug, Clone)]
 pub struct Identity {
+    /// The device's IPv4 address.
     pub ip: Ipv4Addr,
+    /// The device's MAC address.
     pub mac: [u8; 6],
+    /// The emulated sensor model.
     pub model: SensorModel,
     /// `DeviceModelName`, as the SDK parses it: "scanCONTROL 2950-50 …", at least 20
     /// characters, the series at 12..14 and the range at 17..20.
     pub model_name: String,
+    /// `DeviceVersion` (bootstrap `0x0088`).
     pub version: String,
+    /// Serial number, `DeviceID` (bootstrap `0x00D8`).
     pub serial: String,
 }
 
@@ -91,7 +100,9 @@ pub enum Transmission {
     Profile(BufferLayout),
     /// `per_frame` rearranged rows per frame, Mono16.
     Container {
+        /// What one rearranged row holds.
         layout: ContainerLayout,
+        /// Rows (profiles) per frame.
         per_frame: u16,
     },
 }
@@ -99,7 +110,9 @@ pub enum Transmission {
 /// The stream a successful start sets up.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StreamSetup {
+    /// What each frame carries.
     pub transmission: Transmission,
+    /// Profile rate the shutter and idle registers give, Hz.
     pub rate_hz: f64,
     /// Where GVSP goes.
     pub destination: (Ipv4Addr, u16),
@@ -110,6 +123,7 @@ pub struct StreamSetup {
 /// A register effect the server must act on.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Effect {
+    /// Nothing for the server to do.
     None,
     /// AcquisitionStart was accepted.
     Start(StreamSetup),
@@ -128,7 +142,9 @@ pub struct Registers {
     id: Identity,
     bootstrap: [u8; DISCOVERY_LEN],
     url: [u8; MAX_MEM],
+    /// Control channel privilege (CCP, `0x0A00`).
     pub ccp: u32,
+    /// Heartbeat timeout, ms (`0x0938`).
     pub heartbeat_ms: u32,
     scp_port: u32,
     scps: u32,
@@ -153,6 +169,7 @@ pub struct Registers {
     shutter: u32,
     field: u32,
     acquisition_mode: u32,
+    /// The acquisition is running (transmission enable set).
     pub acquiring: bool,
     /// Registers the SDK reads and writes that change nothing here (processing,
     /// threshold, laser power, trigger, maintenance, user modes…).
