@@ -163,17 +163,8 @@ impl Default for WatchRules {
 #[error("invalid alerting rule {0}")]
 pub struct RuleError(String);
 
-/// Alerting rules that passed their check: the only input the core takes.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ValidRules(Rules);
-
-impl std::ops::Deref for ValidRules {
-    type Target = Rules;
-
-    fn deref(&self) -> &Rules {
-        &self.0
-    }
-}
+/// Rules that passed [`Rules::check`].
+pub type ValidRules = layerguard_params::Valid<Rules>;
 
 impl Rules {
     /// Validates the rules.
@@ -213,7 +204,7 @@ impl Rules {
             self.watch.max_report_silence_s,
         )?;
         non_neg("watch.max_blind_s", self.watch.max_blind_s)?;
-        Ok(ValidRules(self))
+        Ok(layerguard_params::Valid::checked(self))
     }
 }
 

@@ -48,17 +48,8 @@ impl Default for WindowMode {
 #[error("invalid window setting: {0}")]
 pub struct WindowError(String);
 
-/// A window mode that passed their check: the only input the core takes.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ValidWindowMode(WindowMode);
-
-impl std::ops::Deref for ValidWindowMode {
-    type Target = WindowMode;
-
-    fn deref(&self) -> &WindowMode {
-        &self.0
-    }
-}
+/// WindowMode that passed [`WindowMode::check`].
+pub type ValidWindowMode = layerguard_params::Valid<WindowMode>;
 
 impl WindowMode {
     /// Validates the mode.
@@ -84,10 +75,10 @@ impl WindowMode {
                         "idle_close_s = {idle_close_s} must be > 0"
                     )))
                 } else {
-                    Ok(ValidWindowMode(self))
+                    Ok(layerguard_params::Valid::checked(self))
                 }
             }
-            Self::Timer { .. } => Ok(ValidWindowMode(self)),
+            Self::Timer { .. } => Ok(layerguard_params::Valid::checked(self)),
         }
     }
 }

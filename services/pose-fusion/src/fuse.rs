@@ -53,17 +53,8 @@ pub struct ParamError {
     why: &'static str,
 }
 
-/// Fusion parameters that passed their check: the only input the core takes.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ValidFuseParams(FuseParams);
-
-impl std::ops::Deref for ValidFuseParams {
-    type Target = FuseParams;
-
-    fn deref(&self) -> &FuseParams {
-        &self.0
-    }
-}
+/// FuseParams that passed [`FuseParams::check`].
+pub type ValidFuseParams = layerguard_params::Valid<FuseParams>;
 
 impl FuseParams {
     /// Validates the parameters.
@@ -97,7 +88,7 @@ impl FuseParams {
                 why: "must cover max_wait_ms + max_pose_gap_ms",
             });
         }
-        Ok(ValidFuseParams(self))
+        Ok(layerguard_params::Valid::checked(self))
     }
 }
 

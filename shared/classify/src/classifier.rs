@@ -191,7 +191,7 @@ impl Params {
     /// Validates the hyperparameters: only checked ones are fitted.
     pub fn check(self) -> Result<ValidParams, Error> {
         self.validate()?;
-        Ok(ValidParams(self))
+        Ok(layerguard_params::Valid::checked(self))
     }
 
     fn validate(&self) -> Result<(), Error> {
@@ -275,27 +275,24 @@ impl Params {
     }
 }
 
-/// Hyperparameters that passed [`Params::check`].
-#[derive(Debug, Clone, PartialEq)]
-pub struct ValidParams(Params);
+/// Params that passed [`Params::check`].
+pub type ValidParams = layerguard_params::Valid<Params>;
 
-impl std::ops::Deref for ValidParams {
-    type Target = Params;
-
-    fn deref(&self) -> &Params {
-        &self.0
-    }
-}
-
-impl ValidParams {
-    /// Fits on `x` (already scaled if the family needs it); `seed` drives every random choice.
-    pub fn fit(&self, x: ArrayView2<'_, f64>, y: &[Label], seed: u64) -> Result<Fitted, Error> {
+impl Fitted {
+    /// Fits `params` on `x` (already scaled if the family needs it); `seed` drives every
+    /// random choice.
+    pub fn fit(
+        params: &ValidParams,
+        x: ArrayView2<'_, f64>,
+        y: &[Label],
+        seed: u64,
+    ) -> Result<Fitted, Error> {
         crate::check_xy(x, y)?;
         let dim = x.ncols();
         let dataset = || DatasetBase::new(x.to_owned(), Array1::from(y.to_vec()));
         let linfa_err =
-            |e: &dyn std::fmt::Display| Error::Fit(format!("{}: {e}", self.kind().abbrev()));
-        Ok(match &self.0 {
+            |e: &dyn std::fmt::Display| Error::Fit(format!("{}: {e}", params.kind().abbrev()));
+        Ok(match &**params {
             Params::Svm(p) => Fitted::Svm(OneVsRestSvm::fit(p, x, y)?),
             Params::Knn(p) => Fitted::Knn(Knn::fit(p, x, y)?),
             Params::GaussianProcess(p) => Fitted::GaussianProcess(Gp::fit(p, x, y)?),
@@ -520,7 +517,7 @@ impl Pipeline {
         if params.kind().needs_scaling() {
             let scaler = Standardizer::fit(x)?;
             let scaled = scaler.transform(x)?;
-            let fitted = params.fit(scaled.view(), y, seed)?;
+            let fitted = Fitted::fit(params, scaled.view(), y, seed)?;
             Ok(Self {
                 scaler: Some(scaler),
                 fitted,
@@ -528,7 +525,7 @@ impl Pipeline {
         } else {
             Ok(Self {
                 scaler: None,
-                fitted: params.fit(x, y, seed)?,
+                fitted: Fitted::fit(params, x, y, seed)?,
             })
         }
     }
@@ -621,7 +618,10 @@ mod tests {
         let (mut x, y) = blobs(5, 6);
         for kind in Kind::ALL {
             let p = Params::paper(kind).check().unwrap();
-            assert!(p.fit(x.view(), &y[1..], 0).is_err(), "{kind:?} ragged");
+            assert!(
+                Fitted::fit(&p, x.view(), &y[1..], 0).is_err(),
+                "{kind:?} ragged"
+            );
             let m = Pipeline::fit(&p, x.view(), &y, 0).unwrap();
             assert!(
                 m.predict(Array2::zeros((2, 2)).view()).is_err(),
@@ -630,10 +630,7 @@ mod tests {
         }
         x[[3, 1]] = f64::NAN;
         assert!(matches!(
-            Params::paper(Kind::Knn)
-                .check()
-                .unwrap()
-                .fit(x.view(), &y, 0),
+            Fitted::fit(&Params::paper(Kind::Knn).check().unwrap(), x.view(), &y, 0),
             Err(Error::Data(_))
         ));
         let bad = Params::Svm(SvmParams {

@@ -57,17 +57,8 @@ impl Default for SearchConfig {
     }
 }
 
-/// Search settings that passed [`SearchConfig::check`].
-#[derive(Debug, Clone, PartialEq)]
-pub struct ValidSearchConfig(SearchConfig);
-
-impl std::ops::Deref for ValidSearchConfig {
-    type Target = SearchConfig;
-
-    fn deref(&self) -> &SearchConfig {
-        &self.0
-    }
-}
+/// SearchConfig that passed [`SearchConfig::check`].
+pub type ValidSearchConfig = layerguard_params::Valid<SearchConfig>;
 
 impl SearchConfig {
     /// Validates the settings.
@@ -78,7 +69,7 @@ impl SearchConfig {
         if !(self.test_fraction > 0.0 && self.test_fraction < 1.0) {
             return Err(Error::Params("the test fraction must be in (0, 1)".into()));
         }
-        Ok(ValidSearchConfig(self))
+        Ok(layerguard_params::Valid::checked(self))
     }
 
     fn workers(&self) -> usize {

@@ -76,17 +76,8 @@ impl Default for SphereParams {
     }
 }
 
-/// Sphere calibration parameters that passed [`SphereParams::check`]: what the calibration takes.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ValidSphereParams(SphereParams);
-
-impl std::ops::Deref for ValidSphereParams {
-    type Target = SphereParams;
-
-    fn deref(&self) -> &SphereParams {
-        &self.0
-    }
-}
+/// SphereParams that passed [`SphereParams::check`].
+pub type ValidSphereParams = layerguard_params::Valid<SphereParams>;
 
 impl SphereParams {
     /// Sets [`SphereParams::min_scans`].
@@ -164,7 +155,7 @@ impl SphereParams {
             1.0,
             "a fraction in (0, 1)",
         )?;
-        Ok(ValidSphereParams(self))
+        Ok(layerguard_params::Valid::checked(self))
     }
 }
 

@@ -54,17 +54,8 @@ impl Default for TsaiParams {
     }
 }
 
-/// Tsai–Lenz parameters that passed [`TsaiParams::check`]: what the calibration takes.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ValidTsaiParams(TsaiParams);
-
-impl std::ops::Deref for ValidTsaiParams {
-    type Target = TsaiParams;
-
-    fn deref(&self) -> &TsaiParams {
-        &self.0
-    }
-}
+/// TsaiParams that passed [`TsaiParams::check`].
+pub type ValidTsaiParams = layerguard_params::Valid<TsaiParams>;
 
 impl TsaiParams {
     /// Sets [`TsaiParams::min_rotation_deg`].
@@ -95,7 +86,7 @@ impl TsaiParams {
             90.0,
             "an angle in (0°, 90°)",
         )?;
-        Ok(ValidTsaiParams(self))
+        Ok(layerguard_params::Valid::checked(self))
     }
 }
 
