@@ -21,7 +21,9 @@ use std::time::Duration;
 use layerguard_cloud::pipeline::{CleanParams, Cleaner};
 use layerguard_cloud::{PointCloud, Profiles};
 use layerguard_runtime::net::Flow;
-use layerguard_runtime::{Deadline, Done, HasRuntime, Offered, RuntimeConfig, Service, Worker};
+use layerguard_runtime::{
+    Deadline, Done, HasRuntime, Offered, QueueConfig, RuntimeConfig, Service, Worker,
+};
 use layerguard_wire::keys;
 use layerguard_wire::msg::{SegmentedWindow, StageCounts};
 use layerguard_wire::{now_ns, points};
@@ -50,39 +52,13 @@ pub struct Config {
     pub queue: QueueConfig,
 }
 
-/// The worker queue.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct QueueConfig {
-    /// Closed windows that may wait for the worker; one more drops the oldest waiting
-    /// (default 2).
-    pub max_pending_windows: usize,
-    /// A window cleaned later than this after the worker took it is counted
-    /// (`windows_over_deadline_total`) and named in `/health`, ms (default 1000; a 2.5 M
-    /// point window takes about 1 s on one core of a 2-core box).
-    pub deadline_ms: u64,
-}
-
-impl Default for QueueConfig {
-    fn default() -> Self {
-        Self {
-            max_pending_windows: 2,
-            deadline_ms: 1000,
-        }
-    }
-}
-
 impl HasRuntime for Config {
     fn runtime_mut(&mut self) -> &mut RuntimeConfig {
         &mut self.runtime
     }
 
     fn check(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(
-            self.queue.deadline_ms > 0,
-            "[queue] deadline_ms must be above 0"
-        );
-        Ok(())
+        self.queue.check()
     }
 }
 

@@ -16,7 +16,9 @@ use layerguard_geometry::Plane;
 use layerguard_identify::IdentifyParams;
 use layerguard_inspect::{Analyzer, Classifier, Verdict};
 use layerguard_runtime::net::Flow;
-use layerguard_runtime::{Deadline, Done, HasRuntime, Offered, RuntimeConfig, Service, Worker};
+use layerguard_runtime::{
+    Deadline, Done, HasRuntime, Offered, QueueConfig, RuntimeConfig, Service, Worker,
+};
 use layerguard_wire::keys;
 use layerguard_wire::msg::{DefectReport, SegmentedWindow};
 use layerguard_wire::{now_ns, points};
@@ -40,11 +42,8 @@ pub struct Config {
     pub identify: IdentifyParams,
     /// Model file; `None` classifies by the located regions alone.
     pub model: Option<PathBuf>,
-    /// Windows that may wait for the worker (default 2).
-    pub max_pending_windows: usize,
-    /// A window judged later than this after the worker took it is counted
-    /// (`windows_over_deadline_total`) and named in `/health`, ms (default 1000).
-    pub deadline_ms: u64,
+    /// Worker queue.
+    pub queue: QueueConfig,
 }
 
 impl Default for Config {
@@ -53,8 +52,7 @@ impl Default for Config {
             runtime: RuntimeConfig::default(),
             identify: IdentifyParams::default(),
             model: None,
-            max_pending_windows: 2,
-            deadline_ms: 1000,
+            queue: QueueConfig::default(),
         }
     }
 }
@@ -65,8 +63,7 @@ impl HasRuntime for Config {
     }
 
     fn check(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(self.deadline_ms > 0, "deadline_ms must be above 0");
-        Ok(())
+        self.queue.check()
     }
 }
 
@@ -154,12 +151,12 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         m,
         &svc.health,
         "window",
-        std::time::Duration::from_millis(cfg.deadline_ms),
+        std::time::Duration::from_millis(cfg.queue.deadline_ms),
     )?;
     let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Done<Judged>>();
     let worker = Worker::spawn(
         "inspector-worker",
-        cfg.max_pending_windows,
+        cfg.queue.max_pending_windows,
         done_tx,
         |w: &SegmentedWindow| w.window,
         move |w| judge(&analyzer, w),

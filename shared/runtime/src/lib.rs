@@ -30,4 +30,4 @@ pub use metrics::{Deadline, Health, Metrics};
 pub use net::{Inbox, LivelinessWatch, Outbox, open_session};
 pub use service::{Service, service_main};
 pub use shutdown::Shutdown;
-pub use worker::{Done, Offered, Worker};
+pub use worker::{Done, Offered, QueueConfig, Worker};

@@ -14,7 +14,37 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use serde::Deserialize;
 use tokio::sync::mpsc;
+
+/// The `[queue]` section of a service with a worker.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QueueConfig {
+    /// Windows that may wait for the worker; one more drops the oldest waiting (default 2).
+    pub max_pending_windows: usize,
+    /// A window done later than this after the worker took it is counted
+    /// (`windows_over_deadline_total`) and named in `/health`, ms (default 1000; a 2.5 M
+    /// point window takes about 1 s to clean on one core of a 2-core box).
+    pub deadline_ms: u64,
+}
+
+impl Default for QueueConfig {
+    fn default() -> Self {
+        Self {
+            max_pending_windows: 2,
+            deadline_ms: 1000,
+        }
+    }
+}
+
+impl QueueConfig {
+    /// The deadline must be above 0.
+    pub fn check(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(self.deadline_ms > 0, "[queue] deadline_ms must be above 0");
+        Ok(())
+    }
+}
 
 /// What the worker made of one item.
 #[derive(Debug)]
