@@ -33,7 +33,7 @@ pub const NAME: &str = "inspector";
 pub const TRUNCATION_MARGIN_MM: f64 = 0.5;
 
 /// Service config (`deploy/config/inspector.toml` documents every key).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Shared runtime section.
@@ -44,17 +44,6 @@ pub struct Config {
     pub model: Option<PathBuf>,
     /// Worker queue.
     pub queue: QueueConfig,
-}
-
-impl Default for Config {
-    fn default() -> Self {
-        Self {
-            runtime: RuntimeConfig::default(),
-            identify: IdentifyParams::default(),
-            model: None,
-            queue: QueueConfig::default(),
-        }
-    }
 }
 
 impl HasRuntime for Config {

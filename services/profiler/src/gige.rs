@@ -313,6 +313,7 @@ fn session(
     let mut last_buffer = Instant::now();
     let mut reported = [0u64; 5];
     let (mut late, mut incomplete) = (0u64, 0u64);
+    let mut last_drop_log: Option<Instant> = None;
     let outcome = loop {
         if stop.load(Ordering::Relaxed) {
             break Ok(());
@@ -343,7 +344,10 @@ fn session(
                 } else {
                     incomplete += 1;
                 }
-                tracing::debug!("A frame was dropped: {st:?}.");
+                if last_drop_log.is_none_or(|t: Instant| t.elapsed() > Duration::from_secs(1)) {
+                    tracing::warn!("A frame was dropped: aravis closed it as {st:?}.");
+                    last_drop_log = Some(Instant::now());
+                }
             }
             stream.push_buffer(buffer);
         } else if last_buffer.elapsed() > Duration::from_secs(1) {

@@ -49,7 +49,7 @@
 //!
 //! # Plots
 //!
-//! [`plot`] renders text with plotters' pure-Rust `ab_glyph` backend from a TrueType file
+//! [`plot`] (feature `plot`, which `layerguard train` turns on) renders text with plotters' pure-Rust `ab_glyph` backend from a TrueType file
 //! found at run time: `$LAYERGUARD_FONT`, else DejaVu Sans (Debian: `fonts-dejavu-core`).
 
 pub mod classifier;
@@ -57,6 +57,7 @@ pub mod gp;
 pub mod knn;
 pub mod mlp;
 pub mod model;
+#[cfg(feature = "plot")]
 pub mod plot;
 pub mod scale;
 pub mod search;
