@@ -259,7 +259,10 @@ mod tests {
     #[test]
     fn a_cell_wired_like_the_first_emulator_maps_onto_its_analog_output() {
         let io = IoConfig {
-            analog_outputs: vec!["AoLaserPower".into(), "AoGTV_ExternMassflow".into()],
+            tables: layerguard_abb::io::IoTables {
+                analog_outputs: vec!["AoLaserPower".into(), "AoGTV_ExternMassflow".into()],
+                ..Default::default()
+            },
             ..IoConfig::default()
         };
         let lines = |l: &[&str]| l.iter().map(|s| (*s).to_owned()).collect();

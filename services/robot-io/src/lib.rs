@@ -29,6 +29,7 @@ use std::time::Duration;
 use anyhow::Context;
 use layerguard_abb::LoggerFormat;
 use layerguard_abb::client::{Backoff, ClientOptions};
+use layerguard_abb::io::IoTables;
 use layerguard_geometry::{CellModel, PositionerAxes};
 use layerguard_runtime::net::Flow;
 use layerguard_runtime::{
@@ -141,34 +142,26 @@ impl ControllerConfig {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IoConfig {
-    /// Table of code 85 (force group output), in order.
-    pub group_outputs: Vec<String>,
-    /// Table of code 86 (force analog output), in order.
-    pub analog_outputs: Vec<String>,
-    /// Table of code 87 (force digital output), in order.
-    pub digital_outputs: Vec<String>,
+    /// The three tables (`group_outputs`, `analog_outputs`, `digital_outputs`).
+    #[serde(flatten)]
+    pub tables: IoTables,
     /// Laser power reported while printing before robot-io set it, 0..=1 (default 0.158:
     /// 950 W of a 6 kW source).
     pub nominal_laser_power: f32,
 }
 
+impl std::ops::Deref for IoConfig {
+    type Target = IoTables;
+
+    fn deref(&self) -> &IoTables {
+        &self.tables
+    }
+}
+
 impl IoConfig {
-    /// Each table non-empty with distinct names, and the nominal power within 0..=1.
+    /// The tables as [`IoTables::check`] checks them, and the nominal power within 0..=1.
     pub fn check(&self) -> anyhow::Result<()> {
-        for (field, table) in [
-            ("group_outputs", &self.group_outputs),
-            ("analog_outputs", &self.analog_outputs),
-            ("digital_outputs", &self.digital_outputs),
-        ] {
-            if table.is_empty() || table.len() > 256 {
-                anyhow::bail!("io.{field} has {} entries, must have 1 to 256", table.len());
-            }
-            for (i, name) in table.iter().enumerate() {
-                if name.trim().is_empty() || table[..i].contains(name) {
-                    anyhow::bail!("io.{field} entry {i} ({name:?}) is empty or named twice");
-                }
-            }
-        }
+        self.tables.check()?;
         if !(0.0..=1.0).contains(&self.nominal_laser_power) {
             anyhow::bail!(
                 "io.nominal_laser_power = {} must be within 0 and 1",
@@ -181,11 +174,8 @@ impl IoConfig {
 
 impl Default for IoConfig {
     fn default() -> Self {
-        use layerguard_abb::io;
         Self {
-            group_outputs: io::names(&io::GROUP_OUTPUTS),
-            analog_outputs: io::names(&io::ANALOG_OUTPUTS),
-            digital_outputs: io::names(&io::DIGITAL_OUTPUTS),
+            tables: IoTables::default(),
             nominal_laser_power: 0.158,
         }
     }
@@ -577,6 +567,20 @@ mod config_tests {
     use super::*;
 
     #[test]
+    fn the_io_section_reads_its_tables_and_refuses_an_unknown_key() {
+        let cfg: Config = toml::from_str(
+            "[io]\nnominal_laser_power = 0.2\nanalog_outputs = [\"AoLaserPower\"]\n",
+        )
+        .expect("parses");
+        assert_eq!(cfg.io.analog_outputs, ["AoLaserPower"]);
+        assert_eq!(cfg.io.nominal_laser_power, 0.2);
+        assert_eq!(cfg.io.digital_outputs, IoTables::default().digital_outputs);
+        let e = toml::from_str::<Config>("[io]\nanalog_output = [\"AoLaserPower\"]\n")
+            .expect_err("a misspelt key");
+        assert!(e.to_string().contains("analog_output"), "{e}");
+    }
+
+    #[test]
     fn zero_durations_and_bad_tables_are_refused_with_the_field() {
         let bad = |f: fn(&mut Config), field: &str| {
             let mut c = Config::default();
@@ -609,10 +613,10 @@ mod config_tests {
             "positioner_deg",
         );
         bad(
-            |c| c.io.digital_outputs.push("TdoLaserOn".into()),
+            |c| c.io.tables.digital_outputs.push("TdoLaserOn".into()),
             "io.digital_outputs",
         );
-        bad(|c| c.io.group_outputs.clear(), "io.group_outputs");
+        bad(|c| c.io.tables.group_outputs.clear(), "io.group_outputs");
         bad(
             |c| c.io.nominal_laser_power = f32::NAN,
             "io.nominal_laser_power",

@@ -60,3 +60,64 @@ pub const GROUP_FULL_SCALE: f64 = 65535.0;
 pub fn names(list: &[&str]) -> Vec<String> {
     list.iter().map(|s| (*s).to_owned()).collect()
 }
+
+/// A command server's three output tables, as the `[io]` section of robot-io's and the
+/// emulator's configs spells them (flattened into it): the position in a list is the index
+/// a request names. Default: the stock module's (above).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct IoTables {
+    /// Group outputs (codes 85, 95), in index order.
+    pub group_outputs: Vec<String>,
+    /// Analog outputs (codes 86, 96): the powder feeder's disk and mass flow by default.
+    pub analog_outputs: Vec<String>,
+    /// Digital outputs (codes 87, 97). Default: OpenLMD's nineteen, `TdoLaserOn` at 14,
+    /// `TdoPStartStat` at 18.
+    pub digital_outputs: Vec<String>,
+}
+
+impl Default for IoTables {
+    fn default() -> Self {
+        Self {
+            group_outputs: names(&GROUP_OUTPUTS),
+            analog_outputs: names(&ANALOG_OUTPUTS),
+            digital_outputs: names(&DIGITAL_OUTPUTS),
+        }
+    }
+}
+
+/// A table refused by [`IoTables::check`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{field} {reason}")]
+pub struct TableError {
+    /// The table: `io.group_outputs`, `io.analog_outputs` or `io.digital_outputs`.
+    pub field: &'static str,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+impl IoTables {
+    /// Each table has 1 to 256 entries, each a signal name (not empty, no whitespace),
+    /// none named twice.
+    pub fn check(&self) -> Result<(), TableError> {
+        for (field, table) in [
+            ("io.group_outputs", &self.group_outputs),
+            ("io.analog_outputs", &self.analog_outputs),
+            ("io.digital_outputs", &self.digital_outputs),
+        ] {
+            let invalid = |reason: String| Err(TableError { field, reason });
+            if table.is_empty() || table.len() > 256 {
+                return invalid(format!("has {} entries, must have 1 to 256", table.len()));
+            }
+            for (i, name) in table.iter().enumerate() {
+                if name.is_empty() || name.contains(char::is_whitespace) {
+                    return invalid(format!("entry {i} ({name:?}) is not a signal name"));
+                }
+                if table[..i].contains(name) {
+                    return invalid(format!("names {name} twice"));
+                }
+            }
+        }
+        Ok(())
+    }
+}

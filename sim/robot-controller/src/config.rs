@@ -6,6 +6,7 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use layerguard_abb::LoggerFormat;
+use layerguard_abb::io::IoTables;
 use layerguard_geometry::CellModel;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -175,13 +176,9 @@ impl Default for SimLinkConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IoConfig {
-    /// Group outputs (codes 85, 95).
-    pub group_outputs: Vec<String>,
-    /// Analog outputs (codes 86, 96): the powder feeder's disk and mass flow by default.
-    pub analog_outputs: Vec<String>,
-    /// Digital outputs (codes 87, 97). Default: OpenLMD's nineteen, `TdoLaserOn` at 14,
-    /// `TdoPStartStat` at 18.
-    pub digital_outputs: Vec<String>,
+    /// The three tables (`group_outputs`, `analog_outputs`, `digital_outputs`).
+    #[serde(flatten)]
+    pub tables: IoTables,
     /// The group or analog output that sets the laser power. Default
     /// `GO_FL_PotenciaLaser1`.
     pub laser_power: String,
@@ -191,13 +188,19 @@ pub struct IoConfig {
     pub laser_power_full_scale: f64,
 }
 
+impl std::ops::Deref for IoConfig {
+    type Target = IoTables;
+
+    fn deref(&self) -> &IoTables {
+        &self.tables
+    }
+}
+
 impl Default for IoConfig {
     fn default() -> Self {
         use layerguard_abb::io;
         IoConfig {
-            group_outputs: io::names(&io::GROUP_OUTPUTS),
-            analog_outputs: io::names(&io::ANALOG_OUTPUTS),
-            digital_outputs: io::names(&io::DIGITAL_OUTPUTS),
+            tables: IoTables::default(),
             laser_power: io::LASER_POWER.into(),
             laser_on: io::LASER_ON.into(),
             laser_power_full_scale: io::GROUP_FULL_SCALE,
@@ -259,22 +262,6 @@ fn in_range(field: &'static str, value: f64, lo: f64, hi: f64) -> Result<(), Con
     }
 }
 
-fn names_ok(field: &'static str, names: &[String]) -> Result<(), ConfigError> {
-    let invalid = |reason: String| Err(ConfigError::Invalid { field, reason });
-    if names.is_empty() || names.len() > 256 {
-        return invalid(format!("has {} entries, must have 1 to 256", names.len()));
-    }
-    for (i, name) in names.iter().enumerate() {
-        if name.is_empty() || name.contains(char::is_whitespace) {
-            return invalid(format!("entry {i} ({name:?}) is not a signal name"));
-        }
-        if names[..i].contains(name) {
-            return invalid(format!("names {name} twice"));
-        }
-    }
-    Ok(())
-}
-
 impl Config {
     /// Parses a TOML text and checks it.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
@@ -331,9 +318,10 @@ impl Config {
             in_range("positioner_deg", v, -1.0e5, 1.0e5)?;
         }
         let io = &self.io;
-        names_ok("io.group_outputs", &io.group_outputs)?;
-        names_ok("io.analog_outputs", &io.analog_outputs)?;
-        names_ok("io.digital_outputs", &io.digital_outputs)?;
+        io.tables.check().map_err(|e| ConfigError::Invalid {
+            field: e.field,
+            reason: e.reason,
+        })?;
         if !io.analog_outputs.contains(&io.laser_power)
             && !io.group_outputs.contains(&io.laser_power)
         {
