@@ -13,12 +13,21 @@
 #
 #   deploy/docker/build-offline.sh              # binaries from target/debug
 #   LAYERGUARD_BIN_DIR=target/release deploy/docker/build-offline.sh
+#   deploy/docker/build-offline.sh --base-only  # step 1 only: no binaries needed (CI
+#                                               # makes the base while it compiles)
 #
 # Then: docker-compose -f compose.yaml -f deploy/compose/offline.yaml up -d
 set -euo pipefail
 
+base_only=false
+case ${1:-} in
+    --base-only) base_only=true ;;
+    "") ;;
+    *) printf 'usage: %s [--base-only]\n' "$0" >&2; exit 2 ;;
+esac
+
 root=$(cd "$(dirname "$0")/../.." && pwd)
-bin_dir=$(cd "${LAYERGUARD_BIN_DIR:-$root/target/debug}" && pwd)
+bin_dir=${LAYERGUARD_BIN_DIR:-$root/target/debug}
 work=${LAYERGUARD_OFFLINE_DIR:-$root/target/offline}
 mirror=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
 suite=bookworm
@@ -40,9 +49,11 @@ die() { say "$*"; exit 1; }
 
 command -v docker >/dev/null || die "docker is not installed (apt-get install docker.io)."
 docker info >/dev/null 2>&1 || die "the Docker engine does not answer (is dockerd running, are you root?)."
-for b in "${binaries[@]}"; do
-    [[ -x $bin_dir/$b ]] || die "$bin_dir/$b is missing: run cargo build --workspace first."
-done
+if ! $base_only; then
+    for b in "${binaries[@]}"; do
+        [[ -x $bin_dir/$b ]] || die "$bin_dir/$b is missing: run cargo build --workspace first."
+    done
+fi
 
 label() { docker image inspect --format "{{ index .Config.Labels \"layerguard.stamp\" }}" "$1" 2>/dev/null || true; }
 image_id() { docker image inspect --format '{{ .Id }}' "$1" 2>/dev/null || true; }
@@ -73,6 +84,11 @@ else
         --change 'CMD ["/bin/bash"]' - "$base" >/dev/null
     drop_old "$old" "$base"
     rm -rf "$rootfs"
+fi
+
+if $base_only; then
+    say "base ready: $base"
+    exit 0
 fi
 
 # 2. to 4. The images, from a context of the binaries and the deploy files.
