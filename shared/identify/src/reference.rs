@@ -132,10 +132,11 @@ pub const RIVAL_SHARE: f64 = 0.8;
 /// this share of the rival's count (the shoulder of one broad plateau does not).
 pub const VALLEY_SHARE: f64 = 0.85;
 
-/// The plateau's own plane may turn this far from the fitted one, radians (3 degrees, the
-/// steepest tilt of a layer in a window); more, and it keeps the fitted attitude at the
-/// plateau's height.
-const MAX_PLATEAU_TURN_RAD: f64 = 0.052;
+/// The plateau's own plane may turn this far from the fitted one, radians (4.5 degrees: the
+/// steepest tilt of a layer in a window, 3 degrees, and what a large defect turns the fit
+/// itself, seen to 1.5 degrees); more, and it keeps the fitted attitude at the plateau's
+/// height.
+const MAX_PLATEAU_TURN_RAD: f64 = 0.0785;
 
 /// Refits of the plateau plane to its own points.
 const PLATEAU_REFITS: usize = 3;
@@ -145,10 +146,11 @@ const PLATEAU_REFITS: usize = 3;
 /// large pit on one side of a ring, a ripple over part of a disc. Returns the plane refitted
 /// to the plateau, or `None` when the plane stays.
 ///
-/// The plateau is the most common height of the top along the fitted plane's normal (the level
-/// whose `±t/4` holds the most points), refitted to its own points until it settles. A defect
-/// at one end of a long top that tilts the fit along it is not undone: a plane bridging the
-/// defect and the layer can hold as many points within `±t/4`. It replaces the fitted plane
+/// The plateau is the most common height of the top (the level whose `±t/4` holds the most
+/// points), along the fitted plane's normal or along a tilt of it within 3° that holds a fifth
+/// more ([`best_attitude`]: a defect at one end of a long top tilts the fit along it, and the
+/// layer's own points then lie on a slant), refitted to its own points until it settles. It
+/// replaces the fitted plane
 /// when it holds at least [`PLATEAU_SHARE`] of the points and the height distribution around it
 /// has no second peak holding [`RIVAL_SHARE`] as many points `t/2` or more away, with a valley
 /// between them ([`VALLEY_SHARE`]): a ripple over the whole window has two such levels, its
@@ -167,29 +169,13 @@ pub fn settle_on_plateau(
         return None;
     }
     let keep = t / 4.0;
-    // The most common height along the fitted plane's normal: the level whose `±t/4` holds
-    // the most points (bins of `t/20`).
     let normal = plane.normal();
     let residuals: Vec<f64> = sample.iter().map(|p| plane.signed_distance(p)).collect();
-    let step = t / 20.0;
-    let span = 4.0 * t;
-    let cells = (2.0 * span / step).ceil() as usize;
-    let mut counts = vec![0usize; cells];
-    for r in &residuals {
-        if r.abs() < span {
-            counts[(((r + span) / step) as usize).min(cells - 1)] += 1;
-        }
-    }
-    let reach = (keep / step).round() as usize;
-    let (level, most) = (0..cells)
-        .map(|c| {
-            let n: usize = counts[c.saturating_sub(reach)..(c + reach + 1).min(cells)]
-                .iter()
-                .sum();
-            ((c as f64 + 0.5) * step - span, n)
-        })
-        .fold((0.0, 0), |best, x| if x.1 > best.1 { x } else { best });
-    let on_level = |p: &Point3<f64>| (plane.signed_distance(p) - level).abs() <= keep;
+    // The attitude and the level whose `±t/4` holds the most points: a large defect over one
+    // end of a long top tilts a least-squares plane along it, and the layer's own points then
+    // lie on a slant no level of the fitted attitude holds.
+    let (start, level, most) = best_attitude(plane, &sample, &residuals, t);
+    let on_level = |p: &Point3<f64>| (start.signed_distance(p) - level).abs() <= keep;
     let mut refit = Plane::fit(sample.iter().copied().filter(|p| on_level(p)))
         .ok()?
         .facing_up();
@@ -209,6 +195,7 @@ pub fn settle_on_plateau(
     let refit = if refit.angle_to(plane) <= MAX_PLATEAU_TURN_RAD {
         refit
     } else {
+        let (level, _) = most_common_level(residuals.iter().copied(), t);
         let mut along: Vec<f64> = residuals
             .iter()
             .copied()
@@ -263,6 +250,107 @@ pub fn settle_on_plateau(
         (valley as f64) < VALLEY_SHARE * window[b] as f64
     });
     (!rival).then_some(refit)
+}
+
+/// Tilts tried about the fitted attitude by [`best_attitude`], per tangent axis: a coarse pass
+/// over `±3°` in steps of 0.5°, then a fine one over `±0.5°` about the best in steps of 0.1°.
+const ATTITUDE_PASSES: [(f64, usize); 2] = [(0.0087, 6), (0.0017, 5)];
+
+/// How many times the fitted attitude's count a tilted one must hold to be taken: seen
+/// +1 to +10 % on ripples (a tilt along a crest), +22 to +120 % where one large bulge or pit
+/// had tilted the fit.
+const ATTITUDE_GAIN: f64 = 1.2;
+
+/// The level (bins of `t/20`) whose `±t/4` holds the most of `residuals`, and that count.
+fn most_common_level(residuals: impl Iterator<Item = f64>, t: f64) -> (f64, usize) {
+    let keep = t / 4.0;
+    let step = t / 20.0;
+    let span = 4.0 * t;
+    let cells = (2.0 * span / step).ceil() as usize;
+    let mut counts = vec![0usize; cells];
+    for r in residuals {
+        if r.abs() < span {
+            counts[(((r + span) / step) as usize).min(cells - 1)] += 1;
+        }
+    }
+    let reach = (keep / step).round() as usize;
+    let mut window: usize = counts[..reach.min(cells)].iter().sum();
+    let mut best = (0.0, 0);
+    for c in 0..cells {
+        if c + reach < cells {
+            window += counts[c + reach];
+        }
+        if c > reach {
+            window -= counts[c - reach - 1];
+        }
+        if window > best.1 {
+            best = ((c as f64 + 0.5) * step - span, window);
+        }
+    }
+    best
+}
+
+/// The plane of the fitted one's attitude tilted by the slopes `(a, b)` along its tangent axes
+/// `e1`, `e2` about `centre`, with the most common level of the points on it: `(plane, level,
+/// count)`, searched over [`ATTITUDE_PASSES`]. The untilted attitude wins ties.
+fn best_attitude(
+    plane: &Plane,
+    sample: &[Point3<f64>],
+    residuals: &[f64],
+    t: f64,
+) -> (Plane, f64, usize) {
+    let normal = plane.normal();
+    let helper = if normal.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let e1 = (helper - normal * normal.dot(&helper)).normalize();
+    let e2 = normal.cross(&e1);
+    let centre = Point3::from(
+        sample.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / sample.len() as f64,
+    );
+    let uv: Vec<(f64, f64)> = sample
+        .iter()
+        .map(|p| ((p - centre).dot(&e1), (p - centre).dot(&e2)))
+        .collect();
+    let count = |a: f64, b: f64| {
+        most_common_level(
+            residuals
+                .iter()
+                .zip(&uv)
+                .map(|(r, (u, v))| r - a * u - b * v),
+            t,
+        )
+    };
+    let untilted = count(0.0, 0.0);
+    let mut best = (0.0, 0.0, untilted.0, untilted.1);
+    for (step, reach) in ATTITUDE_PASSES {
+        let (a0, b0) = (best.0, best.1);
+        let reach = reach as i32;
+        for i in -reach..=reach {
+            for j in -reach..=reach {
+                let (a, b) = (a0 + f64::from(i) * step, b0 + f64::from(j) * step);
+                let (level, n) = count(a, b);
+                if n > best.3 {
+                    best = (a, b, level, n);
+                }
+            }
+        }
+    }
+    let (a, b, level, most) = best;
+    // A tilt must hold a good share more of the top than the fitted attitude does: on a
+    // ripple a slight tilt gains a few per cent by running along a crest, and the fitted
+    // attitude (a least-squares plane, the middle of the ripple) is the right one there.
+    if (most as f64) < ATTITUDE_GAIN * untilted.1 as f64 {
+        return (*plane, untilted.0, untilted.1);
+    }
+    let tilted = (normal - e1 * a - e2 * b).normalize();
+    // The tilted plane through the fitted one's point over the centre; the level is measured
+    // from it along the tilted normal (the slopes are small: the scale differs by under 0.2 %).
+    let foot = centre - normal * plane.signed_distance(&centre);
+    let start = Plane::from_point_normal(&foot, &tilted).unwrap_or(*plane);
+    (start, level, most)
 }
 
 /// A top narrower than this across (the footprint's width along its minor axis, from the
@@ -589,6 +677,42 @@ mod tests {
             settled.angle_to(&truth()) < 2e-3,
             "{}",
             settled.angle_to(&truth())
+        );
+    }
+
+    /// A bulge 1.2 mm high (4 t) over 14 of a wall's 40 mm tilts the fit along the wall, so
+    /// the untouched part of the top lies on a slant of the fitted attitude: the attitude that
+    /// holds the most of it is found, and the plane settles on the layer.
+    #[test]
+    fn a_long_bulge_on_one_end_of_a_wall_does_not_tilt_the_plane_along_it() {
+        let t = 0.3;
+        let truth = truth();
+        let bulge = |s: f32, _w: f32| {
+            let d = (s - 11.0) / 4.0;
+            1.2 * (-0.5 * d * d).exp()
+        };
+        let pts = wall(&truth, bulge);
+        let (fitted, _) = fit_reference_plane(&pts, None).expect("fit");
+        assert!(
+            fitted.angle_to(&truth) > 0.01,
+            "the bulge tilts the fit: {} rad",
+            fitted.angle_to(&truth)
+        );
+        let settled = settle_on_plateau(&pts, &fitted, t).expect("moved");
+        // The bulge's skirt below t/4 stays in the plateau's band: a few mrad, 0.06 mm over
+        // the 20 mm of the untouched end.
+        assert!(
+            settled.angle_to(&truth) < 4e-3
+                && settled.angle_to(&truth) * 3.0 < fitted.angle_to(&truth),
+            "settled {} rad off, the fit {}",
+            settled.angle_to(&truth),
+            fitted.angle_to(&truth)
+        );
+        // On the untouched end, the layer's height is the truth's.
+        let far = Point3::new(10.0 - 15.0 * 0.3f64.cos(), 5.0 - 15.0 * 0.3f64.sin(), 5.0);
+        assert!(
+            (settled.signed_distance(&far) - truth.signed_distance(&far)).abs() < 0.03,
+            "{settled:?}"
         );
     }
 
