@@ -330,8 +330,21 @@ pub fn identify(
             };
             let plane = reference::settle_on_plateau(&on_top, &plane, p.layer_thickness_mm)
                 .unwrap_or(plane);
-            // Across a thin wall, the tilt is the wall's cross-sections' own.
-            reference::level_across_wall(&on_top, &plane).unwrap_or(plane)
+            // Across a thin wall, the tilt is the wall's cross-sections' own, unless that
+            // drops a good share of the top from the plateau: a trench or ridge along one side
+            // over most of the wall tilts every cross-section (seen 6-7 degrees on walls
+            // leaning under 1, their plateau holding 22-37 % less).
+            let t = p.layer_thickness_mm;
+            match reference::level_across_wall(&on_top, &plane) {
+                Some(levelled)
+                    if reference::plateau_hold(&on_top, &levelled, t) as f64
+                        >= reference::LEVELLED_HOLD
+                            * reference::plateau_hold(&on_top, &plane, t) as f64 =>
+                {
+                    levelled
+                }
+                _ => plane,
+            }
         }
         _ => plane,
     };

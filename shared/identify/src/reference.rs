@@ -353,6 +353,23 @@ fn best_attitude(
     (start, level, most)
 }
 
+/// A wall levelled across by [`level_across_wall`] keeps its levelled plane when that plane's
+/// plateau ([`plateau_hold`]) holds at least this share of the unlevelled one's: on ripples and
+/// one-sided ridges the levelled plane is right while holding 1-11 % less, on trenches along
+/// one side of the wall it is wrong and holds 22-37 % less.
+pub const LEVELLED_HOLD: f64 = 0.85;
+
+/// How many of `points` (a strided sample) the plane's most common level holds within `±t/4`:
+/// how well a plane holds the layer's top, to choose between two.
+pub fn plateau_hold(points: &[Point3<f32>], plane: &Plane, layer_thickness_mm: f64) -> usize {
+    let stride = points.len().div_ceil(SAMPLE / 4).max(1);
+    let residuals = points
+        .iter()
+        .step_by(stride)
+        .map(|p| plane.signed_distance(&wide(p)));
+    most_common_level(residuals, layer_thickness_mm).1
+}
+
 /// A top narrower than this across (the footprint's width along its minor axis, from the
 /// spread of its points: `sqrt(12 λ_min)`) is a thin wall for [`level_across_wall`], mm.
 pub const WALL_WIDTH_MM: f64 = 6.0;
@@ -554,6 +571,11 @@ mod tests {
             "levelled across the wall: {} rad off",
             levelled.angle_to(&truth)
         );
+        assert!(
+            plateau_hold(&pts, &levelled, 0.3) as f64
+                >= LEVELLED_HOLD * plateau_hold(&pts, &fitted, 0.3) as f64,
+            "the levelled plane is kept"
+        );
         // A flat wall keeps its plane, and a wide top is no wall.
         let flat = wall(&truth, |_, _| 0.0);
         let (fitted, _) = fit_reference_plane(&flat, None).expect("fit");
@@ -713,6 +735,38 @@ mod tests {
         assert!(
             (settled.signed_distance(&far) - truth.signed_distance(&far)).abs() < 0.03,
             "{settled:?}"
+        );
+    }
+
+    /// A trench 0.4 mm deep along the outer half of a wall over 30 of its 40 mm tilts every
+    /// cross-section: the levelled plane holds far less of the top than the layer's own, which
+    /// is the one kept.
+    #[test]
+    fn a_trench_along_one_side_of_a_wall_is_no_tilt_across_it() {
+        let t = 0.3;
+        let truth = truth();
+        let trench = |s: f32, w: f32| {
+            if s > -15.0 && s < 15.0 && w > 0.2 {
+                -0.4
+            } else {
+                0.0
+            }
+        };
+        let pts = wall(&truth, trench);
+        // Given the layer's own plane, the levelling tilts it off.
+        let levelled = level_across_wall(&pts, &truth).expect("a wall");
+        assert!(
+            levelled.angle_to(&truth) > 0.05,
+            "the cross-sections tilt with the trench: {} rad",
+            levelled.angle_to(&truth)
+        );
+        let (kept, plain) = (
+            plateau_hold(&pts, &levelled, t),
+            plateau_hold(&pts, &truth, t),
+        );
+        assert!(
+            (kept as f64) < LEVELLED_HOLD * plain as f64,
+            "levelled holds {kept}, plain {plain}"
         );
     }
 
