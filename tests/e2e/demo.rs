@@ -135,6 +135,31 @@ fn a_bulge_pauses_the_robot_after_it_was_scanned() -> anyhow::Result<()> {
         paused >= last_cover,
         "paused while the bulge was still being scanned: {text}"
     );
+    // The pause's budget, stage by stage, from the messages' arrivals on the bus: every
+    // stage after the window's close takes time, and they add up to the whole.
+    let b = &v["stages"];
+    let part = |k: &str| b[k].as_f64().unwrap_or(f64::NAN);
+    for k in [
+        "to_segmented_ms",
+        "inspection_ms",
+        "alert_decision_ms",
+        "controller_ms",
+    ] {
+        assert!(part(k) >= 0.0, "{k}: {text}");
+    }
+    let sum = part("window_wait_ms")
+        + part("to_segmented_ms")
+        + part("inspection_ms")
+        + part("alert_decision_ms")
+        + part("controller_ms");
+    assert!(
+        (sum - part("end_to_end_ms")).abs() < 0.01 && part("end_to_end_ms") > 0.0,
+        "{text}"
+    );
+    assert!(
+        part("clean_ms") > 0.0 && part("clean_ms") <= part("to_segmented_ms"),
+        "{text}"
+    );
     // Found from the points, where it is: the first region seen whole (a window's leading
     // edge may cut the bulge first; the next window sees it whole, and alerting acts on that).
     let found = &v["defects_found"][0];

@@ -22,7 +22,8 @@ use anyhow::Context;
 use layerguard_runtime::config::ZenohMode;
 use layerguard_runtime::{Shutdown, ZenohConfig, open_session};
 use layerguard_wire::msg::{
-    Alert, AlertKind, CommandReply, DefectClass, DefectReport, Motion, RobotState,
+    Alert, AlertKind, CommandReply, DefectClass, DefectReport, Motion, RobotCommand, RobotState,
+    SegmentedWindow,
 };
 use layerguard_wire::{CellId, decode, now_ns};
 use serde::Serialize;
@@ -79,6 +80,37 @@ struct PauseSummary {
     latency_from_window_ms: Option<f64>,
 }
 
+/// Where the time of the pause went, stage by stage, for the window whose report triggered
+/// it: each figure from the arrival on the bus (at this observer) of one stage's output to the
+/// next one's, the first from the last robot sample with the line over the defect.
+#[derive(Debug, Serialize)]
+struct Stages {
+    /// The window whose report triggered the pause.
+    window: u64,
+    /// From the last sample over the defect to the newest profile of the window that holds it
+    /// whole: the wait for the window to close (negative: the window closed after the defect).
+    window_wait_ms: f64,
+    /// From that newest profile to the segmented window on the bus: capture, pose fusion,
+    /// the window closing and cleaning, with their hops.
+    to_segmented_ms: f64,
+    /// Of which cleaning itself (the cleaning service's own figure).
+    clean_ms: f64,
+    /// From the segmented window to its defect report on the bus: identification and
+    /// classification.
+    inspection_ms: f64,
+    /// Of which identification (the inspector's own figure).
+    identify_ms: f64,
+    /// From the report to the pause command on the bus: the alert decision.
+    alert_decision_ms: f64,
+    /// From the command to robot-io's OK on the bus: robot-io and the controller's round
+    /// trip.
+    controller_ms: f64,
+    /// From the OK to the first logger sample showing the robot standing.
+    standing_ms: Option<f64>,
+    /// From the last sample over the defect to the OK on the bus.
+    end_to_end_ms: f64,
+}
+
 /// The robot emulator's own outputs and motion, read from its sim link: what the controller
 /// really did, not what robot-io believes.
 #[derive(Debug, Clone, Serialize)]
@@ -116,6 +148,8 @@ struct Summary {
     defects_found: Vec<DefectReport>,
     ground_truth: Vec<watch::Coverage>,
     pause: Option<PauseSummary>,
+    /// The pause's latency budget, stage by stage.
+    stages: Option<Stages>,
     robot_motion: Option<Motion>,
     laser_on: Option<bool>,
     laser_power: Option<f32>,
@@ -319,9 +353,8 @@ async fn watch_cell(
     session
         .declare_subscriber(cell.defect_report())
         .callback(move |s| {
-            if let (Ok(r), Ok(mut o)) = (decode::<DefectReport>(&s.payload().to_bytes()), o.lock())
-            {
-                o.reports.push(r);
+            if let Ok(r) = decode::<DefectReport>(&s.payload().to_bytes()) {
+                watch::on_report(&o, r);
             }
         })
         .background()
@@ -338,13 +371,35 @@ async fn watch_cell(
         .background()
         .await
         .map_err(err)?;
-    let o = obs;
+    let o = obs.clone();
     session
         .declare_subscriber(cell.robot_reply())
         .callback(move |s| {
-            if let (Ok(r), Ok(mut o)) = (decode::<CommandReply>(&s.payload().to_bytes()), o.lock())
-            {
-                o.replies.push(r);
+            if let Ok(r) = decode::<CommandReply>(&s.payload().to_bytes()) {
+                watch::on_reply(&o, r);
+            }
+        })
+        .background()
+        .await
+        .map_err(err)?;
+    // For the latency budget only: when the segmented windows and the commands pass.
+    let o = obs.clone();
+    session
+        .declare_subscriber(cell.cloud_segmented())
+        .callback(move |s| {
+            if let Ok(w) = decode::<SegmentedWindow>(&s.payload().to_bytes()) {
+                watch::on_segmented(&o, w.window, w.header.stamp_ns, w.clean_ms);
+            }
+        })
+        .background()
+        .await
+        .map_err(err)?;
+    let o = obs;
+    session
+        .declare_subscriber(cell.robot_command())
+        .callback(move |s| {
+            if let Ok(c) = decode::<RobotCommand>(&s.payload().to_bytes()) {
+                watch::on_command(&o, c.id);
             }
         })
         .background()
@@ -592,6 +647,7 @@ fn summarise(
             latency_from_window_ms: trigger.map(ms),
         }
     });
+    let stages = paused.and_then(|(id, _)| stages(&o, id));
     let mut reports = BTreeMap::new();
     for r in &o.reports {
         let name = if r.surface_points == 0 {
@@ -620,6 +676,7 @@ fn summarise(
             .collect(),
         ground_truth: o.coverage.clone(),
         pause,
+        stages,
         robot_motion: st.map(|s| s.motion),
         laser_on: st.map(|s| s.laser_on),
         laser_power: st.map(|s| s.laser_power),
@@ -631,6 +688,44 @@ fn summarise(
             .collect(),
         logs: rel(root, logs),
     }
+}
+
+/// The budget of pause command `id`, stage by stage ([`Stages`]); `None` when a message of
+/// the chain was not seen (a fail-safe pause has no report).
+fn stages(o: &Observed, id: u64) -> Option<Stages> {
+    let a = &o.arrivals;
+    let &(_, command_at) = a.commands.iter().find(|&&(c, _)| c == id)?;
+    // The report that triggered it: alerting acts on the last defect report with a whole
+    // region before the command.
+    let (report, &report_at) = o.reports.iter().zip(&a.reports).rev().find(|&(r, &t)| {
+        t <= command_at && r.class != DefectClass::None && r.regions.iter().any(|g| !g.truncated)
+    })?;
+    let &(_, newest, clean_ms, segmented_at) = a.segmented.iter().find(|w| w.0 == report.window)?;
+    let reply_at = o
+        .replies
+        .iter()
+        .zip(&a.replies)
+        .find(|(r, _)| r.command_id == id && r.ok)
+        .map(|(_, &t)| t)?;
+    let last_cover = o
+        .coverage
+        .iter()
+        .filter_map(|c| c.last_covered_ns)
+        .filter(|&t| t <= reply_at)
+        .max()?;
+    let ms = |from: u64, to: u64| (i128::from(to) - i128::from(from)) as f64 * 1e-6;
+    Some(Stages {
+        window: report.window,
+        window_wait_ms: ms(last_cover, newest),
+        to_segmented_ms: ms(newest, segmented_at),
+        clean_ms: f64::from(clean_ms),
+        inspection_ms: ms(segmented_at, report_at),
+        identify_ms: f64::from(report.identify_ms),
+        alert_decision_ms: ms(report_at, command_at),
+        controller_ms: ms(command_at, reply_at),
+        standing_ms: a.standing_ns.map(|t| ms(reply_at, t)),
+        end_to_end_ms: ms(last_cover, reply_at),
+    })
 }
 
 fn print_summary(s: &Summary) {
@@ -714,6 +809,24 @@ fn print_summary(s: &Summary) {
             if let Some(ms) = p.latency_from_window_ms {
                 println!(
                     "                      {ms:.0} ms from the newest profile of the detecting window"
+                );
+            }
+            if let Some(b) = &s.stages {
+                println!(
+                    "  budget              window {}: wait for the window {:.0} ms, to segmented {:.0} ms \
+                     (cleaning {:.0}), inspection {:.0} ms (identify {:.0}), decision {:.0} ms, \
+                     controller {:.0} ms = {:.0} ms; standing {} after the OK",
+                    b.window,
+                    b.window_wait_ms,
+                    b.to_segmented_ms,
+                    b.clean_ms,
+                    b.inspection_ms,
+                    b.identify_ms,
+                    b.alert_decision_ms,
+                    b.controller_ms,
+                    b.end_to_end_ms,
+                    b.standing_ms
+                        .map_or("unseen".to_owned(), |ms| format!("{ms:.0} ms"))
                 );
             }
         }

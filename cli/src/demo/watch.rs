@@ -6,6 +6,7 @@ use std::sync::{Arc, Mutex};
 
 use layerguard_synth::{DefectTruth, LineScannerParams};
 use layerguard_wire::msg::{Alert, CommandReply, DefectReport, Motion, RobotState};
+use layerguard_wire::now_ns;
 use nalgebra::{Isometry3, Point2, Point3};
 use serde::Serialize;
 
@@ -43,6 +44,24 @@ pub struct Observed {
     pub replies: Vec<CommandReply>,
     /// Defects and their coverage.
     pub coverage: Vec<Coverage>,
+    /// When each message arrived here (this process's clock, the cell's on one machine): what
+    /// the latency budget of the pause is measured from.
+    pub arrivals: Arrivals,
+}
+
+/// Arrival times, ns, on this observer's clock.
+#[derive(Debug, Default)]
+pub struct Arrivals {
+    /// Segmented windows: `(window, newest profile's stamp, cleaning's own ms, arrived)`.
+    pub segmented: Vec<(u64, u64, f32, u64)>,
+    /// Of each report, aligned with [`Observed::reports`].
+    pub reports: Vec<u64>,
+    /// Commands on the bus: `(id, arrived)`, the first sending of each.
+    pub commands: Vec<(u64, u64)>,
+    /// Of each reply, aligned with [`Observed::replies`].
+    pub replies: Vec<u64>,
+    /// The first robot sample showing the robot standing after an OK reply: its stamp.
+    pub standing_ns: Option<u64>,
 }
 
 /// The geometry needed to tell when the line is over a defect.
@@ -101,6 +120,8 @@ pub fn on_state(obs: &Shared, model: &LineModel, s: RobotState) {
     if s.motion == Motion::Moving {
         o.first_moving_ns.get_or_insert(t);
         o.last_moving_ns = Some(t);
+    } else if o.arrivals.standing_ns.is_none() && o.replies.iter().any(|r| r.ok) {
+        o.arrivals.standing_ns = Some(t);
     }
     // Coverage while scanning only: a robot stopped with the line on the defect scans
     // nothing new.
@@ -114,6 +135,44 @@ pub fn on_state(obs: &Shared, model: &LineModel, s: RobotState) {
         }
     }
     o.last_state = Some(s);
+}
+
+/// Records a defect report and its arrival.
+pub fn on_report(obs: &Shared, r: DefectReport) {
+    let arrived = now_ns();
+    if let Ok(mut o) = obs.lock() {
+        o.reports.push(r);
+        o.arrivals.reports.push(arrived);
+    }
+}
+
+/// Records a command reply and its arrival.
+pub fn on_reply(obs: &Shared, r: CommandReply) {
+    let arrived = now_ns();
+    if let Ok(mut o) = obs.lock() {
+        o.replies.push(r);
+        o.arrivals.replies.push(arrived);
+    }
+}
+
+/// Records a segmented window's arrival.
+pub fn on_segmented(obs: &Shared, window: u64, newest_ns: u64, clean_ms: f32) {
+    let arrived = now_ns();
+    if let Ok(mut o) = obs.lock() {
+        o.arrivals
+            .segmented
+            .push((window, newest_ns, clean_ms, arrived));
+    }
+}
+
+/// Records a command's first arrival (a retry keeps its id).
+pub fn on_command(obs: &Shared, id: u64) {
+    let arrived = now_ns();
+    if let Ok(mut o) = obs.lock()
+        && !o.arrivals.commands.iter().any(|&(c, _)| c == id)
+    {
+        o.arrivals.commands.push((id, arrived));
+    }
 }
 
 /// The coverage records for `model`'s defects.

@@ -94,6 +94,11 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         "From the newest profile of the window that triggered a pause to its acknowledgement.",
         &[],
     )?;
+    let decision_time = m.histogram(
+        "decision_seconds",
+        "From the arrival of the defect report that triggered a pause to the pause command sent.",
+        &[],
+    )?;
     for s in &watched {
         service_up.with_label_values(&[s.as_str()]).set(0);
     }
@@ -110,15 +115,19 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     // Newest-profile stamp of the report that caused the pending pause, for the latency metric.
     let mut trigger_stamp: Option<u64> = None;
+    // Arrival of the report whose actions hold a pause command, for the decision metric.
+    let mut decided_from: Option<u64> = None;
 
     loop {
         let actions = tokio::select! {
             _ = svc.shutdown.wait() => break,
             r = reports.recv() => {
+                let received = now_ns();
                 defects.with_label_values(&[r.class.name()]).inc();
-                let a = core.on_report(&r, now_ns());
+                let a = core.on_report(&r, received);
                 if a.iter().any(|x| matches!(x, Action::Command { .. })) {
                     trigger_stamp = Some(r.header.stamp_ns);
+                    decided_from = Some(received);
                 }
                 a
             }
@@ -152,6 +161,9 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
             }
             _ = tick.tick() => core.tick(now_ns()),
         };
+        // The robot first: a pause goes out before the alerts of the same event.
+        let mut actions = actions;
+        actions.sort_by_key(|a| !matches!(a, Action::Command { .. }));
         for action in actions {
             match action {
                 Action::Alert {
@@ -218,6 +230,9 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
                         reason,
                     };
                     cmds.put(&msg).await?;
+                    if let Some(t) = decided_from.take() {
+                        decision_time.observe(now_ns().saturating_sub(t) as f64 * 1e-9);
+                    }
                 }
             }
         }
