@@ -87,7 +87,7 @@ use std::borrow::Cow;
 use std::time::Instant;
 
 use layerguard_geometry::{Plane, PlaneError};
-use nalgebra::{Point3, Vector3};
+use nalgebra::Point3;
 use serde::Serialize;
 
 pub use dbscan::{
@@ -102,7 +102,7 @@ pub use spearman::{
     select_features, spearman, spearman_matrix,
 };
 
-use region::PlaneAxes;
+use region::plane_axes;
 use rolloff::RollOff;
 use surface::Surface;
 
@@ -230,20 +230,6 @@ impl Identification {
         self.regions
             .iter()
             .filter(|r| matches!(r.kind, RegionKind::Bulge | RegionKind::Dent) && !r.speck)
-    }
-}
-
-/// Unit axes in the plane, chosen so that a plane facing `+z` gets `u = x`, `v = y`.
-fn plane_axes(normal: &Vector3<f64>) -> PlaneAxes {
-    let helper = if normal.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let u = (helper - normal * normal.dot(&helper)).normalize();
-    PlaneAxes {
-        u,
-        v: normal.cross(&u),
     }
 }
 

@@ -24,6 +24,7 @@
 
 use std::cell::Cell;
 
+use crate::region::{PlaneAxes, plane_axes};
 use layerguard_geometry::{Plane, PlaneError};
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -48,6 +49,11 @@ const MIN_BAND_MM: f64 = 0.02;
 
 fn wide(p: &Point3<f32>) -> Point3<f64> {
     p.cast::<f64>()
+}
+
+/// The mean of `points` (non-empty).
+fn mean(points: &[Point3<f64>]) -> Point3<f64> {
+    Point3::from(points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / points.len() as f64)
 }
 
 fn median(values: &mut [f64]) -> f64 {
@@ -206,9 +212,7 @@ pub fn settle_on_plateau(
         let foot = sample[0] - normal * (plane.signed_distance(&sample[0]) - median);
         Plane::from_point_normal(&foot, &normal).ok()?.facing_up()
     };
-    let centre = Point3::from(
-        sample.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / sample.len() as f64,
-    );
+    let centre = mean(&sample);
     let moved = (refit.signed_distance(&centre) - plane.signed_distance(&centre)).abs();
     if moved <= t * SHIFT_LAYERS && refit.angle_to(plane) < TURN_PLATEAU_RAD {
         return None;
@@ -300,16 +304,8 @@ fn best_attitude(
     t: f64,
 ) -> (Plane, f64, usize) {
     let normal = plane.normal();
-    let helper = if normal.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let e1 = (helper - normal * normal.dot(&helper)).normalize();
-    let e2 = normal.cross(&e1);
-    let centre = Point3::from(
-        sample.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / sample.len() as f64,
-    );
+    let PlaneAxes { u: e1, v: e2 } = plane_axes(&normal);
+    let centre = mean(sample);
     let uv: Vec<(f64, f64)> = sample
         .iter()
         .map(|p| ((p - centre).dot(&e1), (p - centre).dot(&e2)))
@@ -401,15 +397,9 @@ pub fn level_across_wall(points: &[Point3<f32>], plane: &Plane) -> Option<Plane>
         return None;
     }
     let normal = plane.normal();
-    let helper = if normal.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let e1 = (helper - normal * normal.dot(&helper)).normalize();
-    let e2 = normal.cross(&e1);
+    let PlaneAxes { u: e1, v: e2 } = plane_axes(&normal);
     let n = sample.len() as f64;
-    let centre = Point3::from(sample.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n);
+    let centre = mean(&sample);
     let uv: Vec<(f64, f64)> = sample
         .iter()
         .map(|p| ((p - centre).dot(&e1), (p - centre).dot(&e2)))

@@ -110,6 +110,20 @@ pub(crate) struct PlaneAxes {
     pub v: Vector3<f64>,
 }
 
+/// Unit axes in the plane, chosen so that a plane facing `+z` gets `u = x`, `v = y`.
+pub(crate) fn plane_axes(normal: &Vector3<f64>) -> PlaneAxes {
+    let helper = if normal.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let u = (helper - normal * normal.dot(&helper)).normalize();
+    PlaneAxes {
+        u,
+        v: normal.cross(&u),
+    }
+}
+
 /// Describes the points `indices` of one cluster.
 ///
 /// `points` are the workpiece-frame points, `local` the same points as `(u, v, d)`, `footprint`
