@@ -22,8 +22,7 @@ use anyhow::Context;
 use layerguard_runtime::config::ZenohMode;
 use layerguard_runtime::{Shutdown, ZenohConfig, open_session};
 use layerguard_wire::msg::{
-    Alert, AlertKind, CommandReply, DefectClass, DefectReport, Motion, RobotCommand, RobotState,
-    SegmentedWindow,
+    Alert, AlertKind, DefectClass, DefectReport, Motion, RobotCommand, RobotState, SegmentedWindow,
 };
 use layerguard_wire::{CellId, decode, now_ns};
 use serde::Serialize;
@@ -337,75 +336,63 @@ async fn watch_cell(
         ..ZenohConfig::default()
     };
     let session = open_session(&cfg, "observer").await?;
-    let err = |e: zenoh::Error| anyhow::anyhow!("demo subscription: {e}");
-    let (o, m) = (obs.clone(), model.clone());
-    session
-        .declare_subscriber(cell.robot_state())
-        .callback(move |s| {
-            if let Ok(st) = decode::<RobotState>(&s.payload().to_bytes()) {
-                watch::on_state(&o, &m, st);
-            }
-        })
-        .background()
-        .await
-        .map_err(err)?;
+    let (o, m) = (obs.clone(), model);
+    observe(&session, cell.robot_state(), move |st: RobotState| {
+        watch::on_state(&o, &m, st);
+    })
+    .await?;
     let o = obs.clone();
-    session
-        .declare_subscriber(cell.defect_report())
-        .callback(move |s| {
-            if let Ok(r) = decode::<DefectReport>(&s.payload().to_bytes()) {
-                watch::on_report(&o, r);
-            }
-        })
-        .background()
-        .await
-        .map_err(err)?;
+    observe(&session, cell.defect_report(), move |r| {
+        watch::on_report(&o, r)
+    })
+    .await?;
     let o = obs.clone();
-    session
-        .declare_subscriber(cell.alerts())
-        .callback(move |s| {
-            if let (Ok(a), Ok(mut o)) = (decode::<Alert>(&s.payload().to_bytes()), o.lock()) {
-                o.alerts.push(a);
-            }
-        })
-        .background()
-        .await
-        .map_err(err)?;
+    observe(&session, cell.alerts(), move |a: Alert| {
+        if let Ok(mut o) = o.lock() {
+            o.alerts.push(a);
+        }
+    })
+    .await?;
     let o = obs.clone();
-    session
-        .declare_subscriber(cell.robot_reply())
-        .callback(move |s| {
-            if let Ok(r) = decode::<CommandReply>(&s.payload().to_bytes()) {
-                watch::on_reply(&o, r);
-            }
-        })
-        .background()
-        .await
-        .map_err(err)?;
+    observe(&session, cell.robot_reply(), move |r| {
+        watch::on_reply(&o, r)
+    })
+    .await?;
     // For the latency budget only: when the segmented windows and the commands pass.
     let o = obs.clone();
-    session
-        .declare_subscriber(cell.cloud_segmented())
-        .callback(move |s| {
-            if let Ok(w) = decode::<SegmentedWindow>(&s.payload().to_bytes()) {
-                watch::on_segmented(&o, w.window, w.header.stamp_ns, w.clean_ms);
-            }
-        })
-        .background()
-        .await
-        .map_err(err)?;
+    observe(
+        &session,
+        cell.cloud_segmented(),
+        move |w: SegmentedWindow| {
+            watch::on_segmented(&o, w.window, w.header.stamp_ns, w.clean_ms);
+        },
+    )
+    .await?;
     let o = obs;
+    observe(&session, cell.robot_command(), move |c: RobotCommand| {
+        watch::on_command(&o, c.id);
+    })
+    .await?;
+    Ok(session)
+}
+
+/// Hands every message on `key` that decodes as a `T` to `f` (the services count the ones that
+/// do not; the observer only watches).
+async fn observe<T: layerguard_wire::Message>(
+    session: &zenoh::Session,
+    key: String,
+    f: impl Fn(T) + Send + Sync + 'static,
+) -> anyhow::Result<()> {
     session
-        .declare_subscriber(cell.robot_command())
+        .declare_subscriber(key)
         .callback(move |s| {
-            if let Ok(c) = decode::<RobotCommand>(&s.payload().to_bytes()) {
-                watch::on_command(&o, c.id);
+            if let Ok(m) = decode::<T>(&s.payload().to_bytes()) {
+                f(m);
             }
         })
         .background()
         .await
-        .map_err(err)?;
-    Ok(session)
+        .map_err(|e| anyhow::anyhow!("demo subscription: {e}"))
 }
 
 fn watch_until_done(
