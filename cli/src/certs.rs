@@ -24,7 +24,7 @@ use rcgen::{
 };
 
 /// Every party with a certificate, by common name.
-pub const PARTIES: [&str; 9] = [
+pub const PARTIES: [&str; 11] = [
     "router",
     "robot-io",
     "profiler",
@@ -34,6 +34,8 @@ pub const PARTIES: [&str; 9] = [
     "alerting",
     "planner",
     "observer",
+    "recorder",
+    "replay",
 ];
 
 /// Arguments of `layerguard certs`.

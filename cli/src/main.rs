@@ -10,12 +10,15 @@ use clap::{Parser, Subcommand};
 
 mod alert_inbox;
 mod analyze;
+mod bus;
 mod calibrate;
 mod certs;
 mod clean;
 mod dataset;
 mod demo;
 mod job;
+mod record;
+mod replay;
 mod router;
 mod train;
 
@@ -47,6 +50,10 @@ enum Command {
     Router(router::Args),
     /// Make the CA and the certificates of the cell's authenticated bus (mutual TLS, ACL).
     Certs(certs::Args),
+    /// Record the cell's bus into MCAP files (the bus's bytes and ROS 2 messages).
+    Record(record::Args),
+    /// Publish a recording back onto the bus with its timing.
+    Replay(replay::Args),
     /// Listen for alert webhooks (Alertmanager, Grafana): log them, serve the newest.
     AlertInbox(alert_inbox::Args),
 }
@@ -64,6 +71,8 @@ fn main() -> ExitCode {
         Command::Router(a) => router::run(a),
         Command::Certs(a) => certs::run(a),
         Command::AlertInbox(a) => alert_inbox::run(a),
+        Command::Record(a) => record::run(a),
+        Command::Replay(a) => replay::run(a),
     };
     match result {
         Ok(code) => code,

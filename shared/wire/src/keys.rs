@@ -71,6 +71,12 @@ pub const DEFECT_REPORT: Topic<msg::DefectReport> = Topic::new("defects/report",
 /// `alerts`: [`msg::Alert`] from alerting.
 pub const ALERTS: Topic<msg::Alert> = Topic::new("alerts", "alerts");
 
+/// A key `layerguard/<cell>/<path>` as its cell id and path; `None` for a key of another
+/// tree.
+pub fn split(key: &str) -> Option<(&str, &str)> {
+    key.strip_prefix(ROOT)?.strip_prefix('/')?.split_once('/')
+}
+
 /// Why a cell id was refused.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum CellError {
@@ -108,6 +114,17 @@ impl CellId {
 
     fn key(&self, topic: &str) -> String {
         format!("{ROOT}/{}/{topic}", self.0)
+    }
+
+    /// `**`: every key of this cell (what a recorder subscribes to).
+    pub fn all(&self) -> String {
+        self.key("**")
+    }
+
+    /// The key of `path` in this cell: a key taken from a recording, replayed into this cell
+    /// (with [`split`]).
+    pub fn at(&self, path: &str) -> String {
+        self.key(path)
     }
 
     /// The key of [`ROBOT_STATE`].
@@ -194,6 +211,13 @@ mod tests {
             c.service_of_health_key("layerguard/cell-8/health/inspector"),
             None
         );
+        assert_eq!(
+            split("layerguard/cell-7/cloud/segmented"),
+            Some(("cell-7", "cloud/segmented"))
+        );
+        assert_eq!(split("layerguardx/cell-7/alerts"), None);
+        assert_eq!(c.at("alerts"), c.alerts());
+        assert_eq!(c.all(), "layerguard/cell-7/**");
     }
 
     #[test]
