@@ -110,6 +110,21 @@ services:
       <<: *health
       test: [CMD, curl, -fsS, -o, /dev/null, "http://127.0.0.1:9105/health"]
 
+  viewer:
+    # The live 3D view: open ws://localhost:8765 in Foxglove or Lichtblick.
+    <<: *layerguard
+    command: [layerguard-viewer, --config, deploy/config/viewer.toml,
+              --cell, "${LAYERGUARD_CELL:-cell-1}", --mode, client,
+              --zenoh-config, deploy/zenoh/server.json5, --connect, "quic/zenohd:7447",
+              --certs, /var/lib/layerguard/certs, --metrics, "0.0.0.0:9108"]
+    ports: ["127.0.0.1:8765:8765", "127.0.0.1:9108:9108"]
+    volumes: ["certs:/var/lib/layerguard/certs:ro"]
+    depends_on:
+      zenohd: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: [CMD, curl, -fsS, -o, /dev/null, "http://127.0.0.1:9108/health"]
+
   alerting:
     <<: *layerguard
     command: [layerguard-alerting, --config, deploy/config/alerting.toml,

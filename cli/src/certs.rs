@@ -24,7 +24,7 @@ use rcgen::{
 };
 
 /// Every party with a certificate, by common name.
-pub const PARTIES: [&str; 11] = [
+pub const PARTIES: [&str; 12] = [
     "router",
     "robot-io",
     "profiler",
@@ -32,6 +32,7 @@ pub const PARTIES: [&str; 11] = [
     "cleaning",
     "inspector",
     "alerting",
+    "viewer",
     "planner",
     "observer",
     "recorder",

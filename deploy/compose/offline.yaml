@@ -19,6 +19,7 @@ services:
   cleaning: *offline
   inspector: *offline
   alerting: *offline
+  viewer: *offline
   pose-fusion: *offline
   profiler: *offline
   robot-io: *offline

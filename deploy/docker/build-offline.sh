@@ -41,7 +41,7 @@ app=${LAYERGUARD_IMAGE:-layerguard:offline}
 prom=${LAYERGUARD_PROMETHEUS_IMAGE:-layerguard-prometheus:offline}
 alertmanager=${LAYERGUARD_ALERTMANAGER_IMAGE:-layerguard-alertmanager:offline}
 binaries=(layerguard layerguard-robot-io layerguard-profiler layerguard-pose-fusion
-    layerguard-cleaning layerguard-inspector layerguard-alerting
+    layerguard-cleaning layerguard-inspector layerguard-alerting layerguard-viewer
     layerguard-robot-emulator layerguard-profiler-emulator)
 
 say() { printf 'build-offline: %s\n' "$*" >&2; }

@@ -48,3 +48,5 @@ scrape_configs:
         labels: {cell: cell-1, service: inspector}
       - targets: ["alerting:9106"]
         labels: {cell: cell-1, service: alerting}
+      - targets: ["viewer:9108"]
+        labels: {cell: cell-1, service: viewer}

@@ -5,7 +5,7 @@
 //! Alertmanager delivers it to the cell's alert inbox (a webhook listener, as a chat or
 //! pager would be): firing with the defect's place, then resolved.
 //!
-//! Uses the stack's fixed ports on 127.0.0.1 (9090, 9095, 5999, 9101-9106): it runs in the
+//! Uses the stack's fixed ports on 127.0.0.1 (9090, 9095, 5999, 9101-9106, 9108, 8765): it runs in the
 //! nextest group `cell`, one test at a time. The project is taken down at the end, also on
 //! failure. The phases' durations go to stderr (`--no-capture` shows them).
 
@@ -30,16 +30,17 @@ const ALERTING: u16 = 9106;
 const ALERT_INBOX: u16 = 9095;
 /// Containers of the offline stack: compose.yaml's services without Grafana (the planner's
 /// included: it has exited at the pause; and the certs job, done before the router started).
-const CONTAINERS: usize = 14;
+const CONTAINERS: usize = 15;
 /// The services' metrics ports on the host, in [`SERVICES`]' order.
-const METRICS_PORTS: [u16; 6] = [9101, PROFILER, 9103, 9104, 9105, ALERTING];
-const SERVICES: [&str; 6] = [
+const METRICS_PORTS: [u16; 7] = [9101, PROFILER, 9103, 9104, 9105, ALERTING, 9108];
+const SERVICES: [&str; 7] = [
     "robot-io",
     "profiler",
     "pose-fusion",
     "cleaning",
     "inspector",
     "alerting",
+    "viewer",
 ];
 
 /// `GET path` on Prometheus as HTTP/1.0 (no chunked body), parsed as its API's JSON.
@@ -274,7 +275,7 @@ fn scenario(project: &Project) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Each of the six services killed with SIGKILL from the host (a crash, not `docker kill`,
+/// Each of the seven services (the viewer too) killed with SIGKILL from the host (a crash, not `docker kill`,
 /// which compose counts as a stop by hand): compose's `restart: unless-stopped` starts every
 /// one again, and each serves its metrics again on its port.
 fn sigkill_every_service(project: &Project) -> anyhow::Result<()> {

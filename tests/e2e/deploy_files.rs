@@ -973,7 +973,7 @@ async fn the_zenoh_configs_drop_a_message_over_their_bound_and_the_bus_goes_on()
 // ---------------------------------------------------------------- systemd
 
 const EDGE: [&str; 3] = ["robot-io", "profiler", "pose-fusion"];
-const SERVER: [&str; 3] = ["cleaning", "inspector", "alerting"];
+const SERVER: [&str; 4] = ["cleaning", "inspector", "alerting", "viewer"];
 
 fn unit_key<'a>(unit: &'a str, key: &str) -> Vec<&'a str> {
     unit.lines()
@@ -1194,7 +1194,7 @@ fn the_compose_files_agree_with_deploy_and_prometheus() -> anyhow::Result<()> {
             .collect();
         let want: &[&str] = match name {
             "zenohd" => &["edge", "analysis"],
-            "cleaning" | "inspector" | "alerting" => &["analysis"],
+            "cleaning" | "inspector" | "alerting" | "viewer" => &["analysis"],
             _ => &["edge"],
         };
         assert_eq!(nets, want, "two-host.yaml {name}");
@@ -1391,6 +1391,7 @@ fn every_file_in_deploy_config_loads_as_its_service_config() -> anyhow::Result<(
             "cleaning" => drop(shipped::<layerguard_cleaning::Config>(&file)?),
             "inspector" => drop(shipped::<layerguard_inspector::Config>(&file)?),
             "alerting" => drop(shipped::<layerguard_alerting::Config>(&file)?),
+            "viewer" => drop(shipped::<layerguard_viewer::Config>(&file)?),
             other => bail!("deploy/config/{other}: no service of that name"),
         }
         seen.insert(name);
@@ -1402,6 +1403,7 @@ fn every_file_in_deploy_config_loads_as_its_service_config() -> anyhow::Result<(
         "pose-fusion",
         "profiler",
         "robot-io",
+        "viewer",
     ];
     assert_eq!(seen, BTreeSet::from(services.map(String::from)));
     Ok(())
