@@ -255,8 +255,8 @@ mod tests {
         assert!(f.processes.iter().any(|p| p.name == "router"));
         assert_eq!(
             f.processes.len(),
-            10,
-            "router, two emulators, six services, the planner"
+            12,
+            "router, recorder, two emulators, six services, viewer, the planner"
         );
         // Every process on the bus joins it over mutual TLS (the ACL refuses a plain one).
         assert!(f.router.starts_with("quic/"), "{}", f.router);
