@@ -147,6 +147,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
     let tty = std::io::stderr().is_terminal();
     let mut shown = (Instant::now(), 0u64);
+    let mut updated = Instant::now();
     let outcome = loop {
         if shutdown.is_triggered() || stop_after.is_some_and(|d| started.elapsed() >= d) {
             break Ok(());
@@ -159,6 +160,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         if let Err(e) = step {
             break Err(e);
         }
+        // The counts twice a second, not per message.
+        if updated.elapsed() < Duration::from_millis(500) {
+            continue;
+        }
+        updated = Instant::now();
         let stats = recorder.stats();
         counters
             .messages

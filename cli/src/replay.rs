@@ -43,6 +43,10 @@ pub struct Args {
     /// separated or repeated; Zenoh wildcards allowed).
     #[arg(long, value_name = "KEYS", value_delimiter = ',')]
     only: Vec<String>,
+    /// Before the first message of a key, wait up to this many seconds for a subscriber to
+    /// it (services still starting); the recorded timing resumes after the wait.
+    #[arg(long, value_name = "S")]
+    wait_subscribers: Option<f64>,
 }
 
 /// Left out of a replay when `--only` does not name it.
@@ -86,6 +90,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         shutdown.trigger_on_signals()?;
         open_session(&args.bus.zenoh(), "replay").await
     })?;
+    let wait_subscribers = match args.wait_subscribers {
+        Some(s) if !(s.is_finite() && s >= 0.0) => {
+            anyhow::bail!("--wait-subscribers must be a number of seconds, got {s}")
+        }
+        other => other.map(Duration::from_secs_f64),
+    };
+    // Time spent waiting for subscribers: the recorded timing is kept after it.
+    let mut waited = Duration::ZERO;
     let mut publishers = HashMap::new();
     let (mut sent, mut skipped) = (0u64, 0u64);
     let mut first: Option<u64> = None;
@@ -129,10 +141,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 skipped += 1;
                 continue;
             }
-            let due = Duration::from_secs_f64((at - from) / args.rate);
-            if let Some(wait) = due.checked_sub(started.elapsed()) {
-                std::thread::sleep(wait);
-            }
             let key = into.as_ref().map_or_else(|| m.key.clone(), |c| c.at(path));
             if !publishers.contains_key(&key) {
                 let p = rt
@@ -144,7 +152,27 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                             .await
                     })
                     .map_err(|e| anyhow::anyhow!("cannot publish on {key}: {e}"))?;
+                if let Some(wait) = wait_subscribers {
+                    let t = Instant::now();
+                    let matched = || {
+                        rt.block_on(async { p.matching_status().await })
+                            .is_ok_and(|m| m.matching())
+                    };
+                    while !matched() && t.elapsed() < wait {
+                        std::thread::sleep(Duration::from_millis(20));
+                    }
+                    if !matched() {
+                        eprintln!(
+                            "warning: no subscriber to {key} after {wait:?}; publishing anyway"
+                        );
+                    }
+                    waited += t.elapsed();
+                }
                 publishers.insert(key.clone(), p);
+            }
+            let due = Duration::from_secs_f64((at - from) / args.rate) + waited;
+            if let Some(wait) = due.checked_sub(started.elapsed()) {
+                std::thread::sleep(wait);
             }
             let p = &publishers[&key];
             rt.block_on(async { p.put(m.payload).await })

@@ -1,18 +1,28 @@
 //! The whole simulated cell, run by the real `layerguard demo` (every emulator and service
 //! its own process, Zenoh on loopback): a bulge pauses the robot after it was scanned, also
 //! with the cleaning stage slowed to half speed, and the same scene without the bulge is
-//! printed to the end with no pause.
+//! printed to the end with no pause. The bulge run's recording is read by outside readers and
+//! replayed to the same reports.
 
+use std::collections::BTreeMap;
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-use layerguard_tests::{Proc, bin, wait_until, workspace_root};
+use layerguard_recording::Playback;
+use layerguard_tests::{
+    Collected, Proc, Router, bin, client_session, free_port, recording_check, replay, service,
+    wait_until, workspace_root,
+};
+use layerguard_wire::msg::{DefectClass, DefectReport};
+use layerguard_wire::{CellId, decode};
 use serde_json::Value;
 
 /// The demo's JSON summary, its output, and the planner's log; the demo exited 0.
 fn demo(scene: &str) -> anyhow::Result<(Value, String, String)> {
-    demo_slowed(scene, None).map(|(v, text, planner, _)| (v, text, planner))
+    let dir = tempfile::tempdir()?;
+    demo_slowed(scene, None, dir.path()).map(|(v, text, planner, _)| (v, text, planner))
 }
 
 /// The pid of the running process whose program is `layerguard-<name>`, if any.
@@ -58,9 +68,12 @@ fn slow_down(name: String, done: Arc<AtomicBool>) -> Arc<AtomicU64> {
 
 /// [`demo`], with service `slow` (if given) run at half speed; also returns the slow-down's
 /// stop-and-go cycles.
-fn demo_slowed(scene: &str, slow: Option<&str>) -> anyhow::Result<(Value, String, String, u64)> {
-    let dir = tempfile::tempdir()?;
-    let out = dir.path().join("out");
+fn demo_slowed(
+    scene: &str,
+    slow: Option<&str>,
+    dir: &Path,
+) -> anyhow::Result<(Value, String, String, u64)> {
+    let out = dir.join("out");
     let root = workspace_root();
     let args: Vec<String> = [
         "demo",
@@ -75,7 +88,7 @@ fn demo_slowed(scene: &str, slow: Option<&str>) -> anyhow::Result<(Value, String
     .iter()
     .map(|s| s.to_string())
     .collect();
-    let log = dir.path().join("demo");
+    let log = dir.join("demo");
     std::fs::create_dir_all(&log)?;
     let mut p = Proc::start("demo", &bin("layerguard"), &args, &log)?;
     let done = Arc::new(AtomicBool::new(false));
@@ -113,9 +126,94 @@ fn demo_slowed(scene: &str, slow: Option<&str>) -> anyhow::Result<(Value, String
     Ok((v, text, planner, cycles))
 }
 
+/// The defect reports of a recording: class and region count by window.
+fn recorded_reports(file: &Path) -> anyhow::Result<BTreeMap<u64, (DefectClass, usize)>> {
+    let mut p = Playback::open(file)?;
+    let mut out = BTreeMap::new();
+    while let Some(m) = p.next_message()? {
+        if m.key.ends_with("/defects/report") {
+            let r: DefectReport = decode(&m.payload)?;
+            out.insert(r.window, (r.class, r.regions.len()));
+        }
+    }
+    Ok(out)
+}
+
+/// The demo's recording (`<dir>/out/recording.mcap`): the Python `mcap` package reads it, its
+/// ROS 2 channels decode by `mcap-ros2-support` and again by `rosbags`' own Humble types
+/// (recording_check.py), and replayed through fresh cleaning and inspector services it gives
+/// the same defect reports, window for window.
+fn the_recording_reads_in_outside_tools_and_replays_to_the_same_reports(
+    dir: &Path,
+) -> anyhow::Result<()> {
+    let root = workspace_root();
+    let file = dir.join("out/recording.mcap");
+    let seen = recording_check(&file, false)?;
+    eprintln!("recording_check.py: {seen}");
+    let n = |k: &str| seen[k].as_u64().unwrap_or(0);
+    let recorded = recorded_reports(&file)?;
+    assert!(n("segmented_clouds") >= 10, "{seen}");
+    assert_eq!(n("reports") as usize, recorded.len(), "{seen}");
+    assert!(n("markers") >= 2 && n("poses") >= 10, "{seen}");
+    let classes = seen["classes"].as_array().cloned().unwrap_or_default();
+    assert!(classes.iter().any(|c| c == "Bulge"), "{seen}");
+
+    // Replayed through fresh services on a bus of their own: the same windows, the same
+    // verdicts.
+    let router = Router::start(dir)?;
+    let cfg = dir.join("inspector.toml");
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(root.join("deploy/config/inspector.toml"))?.replace(
+            "\"deploy/models/",
+            &format!("\"{}/deploy/models/", root.display()),
+        ),
+    )?;
+    let _cleaning = service(
+        "cleaning",
+        &router,
+        "demo",
+        &root.join("deploy/config/cleaning.toml"),
+        free_port(),
+        dir,
+    )?;
+    let _inspector = service("inspector", &router, "demo", &cfg, free_port(), dir)?;
+    let rt = tokio::runtime::Runtime::new()?;
+    let session = rt.block_on(client_session(&router))?;
+    let cell = CellId::new("demo")?;
+    let reports = rt.block_on(Collected::<DefectReport>::on(
+        &session,
+        cell.defect_report(),
+    ))?;
+    let text = replay(
+        &file,
+        &router,
+        &["--only", "cloud/workpiece", "--wait-subscribers", "10"],
+        dir,
+    )?;
+    eprintln!("{text}");
+    wait_until(Duration::from_secs(60), "every window's report", || {
+        reports.len() >= recorded.len()
+    })?;
+    let replayed: BTreeMap<u64, (DefectClass, usize)> = reports
+        .all()
+        .into_iter()
+        .map(|r| (r.window, (r.class, r.regions.len())))
+        .collect();
+    assert_eq!(
+        replayed, recorded,
+        "replayed (left) and recorded (right) reports"
+    );
+    rt.block_on(async { session.close().await })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
 #[test]
 fn a_bulge_pauses_the_robot_after_it_was_scanned() -> anyhow::Result<()> {
-    let (v, text, planner) = demo("deploy/sim/bulge.toml")?;
+    let dir = tempfile::tempdir()?;
+    let (v, text, planner, _) = demo_slowed("deploy/sim/bulge.toml", None, dir.path())?;
+    the_recording_reads_in_outside_tools_and_replays_to_the_same_reports(dir.path())?;
     assert_eq!(v["outcome"], "paused_after_defect", "{text}");
     let truth = &v["ground_truth"][0];
     let first_cover = truth["first_covered_ns"]
@@ -208,7 +306,8 @@ fn a_bulge_pauses_the_robot_after_it_was_scanned() -> anyhow::Result<()> {
 
 #[test]
 fn a_bulge_still_pauses_the_robot_with_the_cleaning_stage_at_half_speed() -> anyhow::Result<()> {
-    let (v, text, _, cycles) = demo_slowed("deploy/sim/bulge.toml", Some("cleaning"))?;
+    let dir = tempfile::tempdir()?;
+    let (v, text, _, cycles) = demo_slowed("deploy/sim/bulge.toml", Some("cleaning"), dir.path())?;
     // Cleaning at half speed from its start to the pause: 20 stop-and-go cycles a second.
     assert!(cycles > 100, "cleaning was slowed {cycles} times");
     assert_eq!(v["outcome"], "paused_after_defect", "{text}");

@@ -10,13 +10,15 @@ use std::net::TcpStream;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use layerguard_tests::{Router, client_session, free_port, service, wait_until, workspace_root};
+use layerguard_tests::{
+    Router, client_session, free_port, segmented_window, service, wait_until, workspace_root,
+};
 use layerguard_wire::msg::{
     Alert, AlertKind, DefectClass, DefectRegion, DefectReport, Header, Motion, Pose, RegionKind,
-    RobotState, SegmentedWindow, Severity, StageCounts,
+    RobotState, SegmentedWindow, Severity,
 };
 use layerguard_wire::nalgebra::Point3;
-use layerguard_wire::{CellId, encode, points};
+use layerguard_wire::{CellId, encode};
 use serde_json::Value;
 
 fn header(seq: u64) -> Header {
@@ -32,19 +34,7 @@ fn window(n: u64) -> SegmentedWindow {
     let pts: Vec<_> = (0..100)
         .flat_map(|i| (0..20).map(move |j| Point3::new(x0 + i as f32 * 0.1, j as f32 * 0.1, 10.0)))
         .collect();
-    SegmentedWindow {
-        header: header(n),
-        window: n,
-        oldest_stamp_ns: 0,
-        odometer_mm: [0.0, 1.0],
-        leading_edge: None,
-        plane: [0.0, 0.0, 1.0, -10.0],
-        substrate: None,
-        counts: StageCounts::default(),
-        clean_ms: 1.0,
-        archive: None,
-        points: points::pack_xyz(&pts),
-    }
+    segmented_window(n, &pts)
 }
 
 fn report(n: u64, bulge: bool) -> DefectReport {

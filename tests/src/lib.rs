@@ -542,6 +542,63 @@ impl BlockChunks {
     }
 }
 
+/// recording_check.py's JSON summary of the recording `file` (the Python `mcap`,
+/// `mcap-ros2-support` and `rosbags` readers); `truncated`: a file a killed recorder left.
+pub fn recording_check(file: &Path, truncated: bool) -> anyhow::Result<serde_json::Value> {
+    let mut c = Command::new("python3");
+    c.arg(workspace_root().join("tests/e2e/recording_check.py"))
+        .arg(file);
+    if truncated {
+        c.arg("--truncated");
+    }
+    let out = c.output()?;
+    anyhow::ensure!(
+        out.status.success(),
+        "recording_check.py (needs pip mcap, mcap-ros2-support, rosbags; see .ci/run): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Ok(serde_json::from_slice(&out.stdout)?)
+}
+
+/// `layerguard replay FILE --connect <router> EXTRA...` to its end; its output.
+pub fn replay(file: &Path, router: &Router, extra: &[&str], log: &Path) -> anyhow::Result<String> {
+    let mut args = vec!["replay".to_string(), file.display().to_string()];
+    for a in ["--mode", "client", "--connect", &router.endpoint] {
+        args.push(a.to_string());
+    }
+    args.extend(router.cert_args());
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let mut p = Proc::start("replay", &bin("layerguard"), &args, log)?;
+    let status = p.wait_exit(Duration::from_secs(120))?;
+    let text = p.log_text();
+    anyhow::ensure!(status.success(), "replay failed ({status}):\n{text}");
+    Ok(text)
+}
+
+/// Segmented window `n` of `points` (mm, workpiece frame) on the plane z = 10 mm, stamped
+/// now: what the cleaning service would publish, for tests that play its part.
+pub fn segmented_window(
+    n: u64,
+    points: &[layerguard_wire::nalgebra::Point3<f32>],
+) -> layerguard_wire::msg::SegmentedWindow {
+    layerguard_wire::msg::SegmentedWindow {
+        header: layerguard_wire::msg::Header {
+            stamp_ns: layerguard_wire::now_ns(),
+            seq: n,
+        },
+        window: n,
+        oldest_stamp_ns: 0,
+        odometer_mm: [0.0, 1.0],
+        leading_edge: None,
+        plane: [0.0, 0.0, 1.0, -10.0],
+        substrate: None,
+        counts: layerguard_wire::msg::StageCounts::default(),
+        clean_ms: 1.0,
+        archive: None,
+        points: layerguard_wire::points::pack_xyz(points),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -154,13 +154,10 @@ pub async fn run(svc: Service, cfg: Config) -> anyhow::Result<()> {
         "Viewer on ws://{} (Foxglove WebSocket): open it in Foxglove or Lichtblick.",
         listener.local_addr().unwrap_or(v.listen)
     );
-    let mut scene = Scene::new(
-        &cell,
-        SceneParams {
-            voxel_mm: v.layer_voxel_mm,
-            max_layer_points: v.max_layer_points,
-        },
-    );
+    let mut scene = Scene::new(SceneParams {
+        voxel_mm: v.layer_voxel_mm,
+        max_layer_points: v.max_layer_points,
+    });
     let mut session_id = 0u64;
     loop {
         let out = tokio::select! {

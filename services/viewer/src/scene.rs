@@ -7,11 +7,10 @@
 
 use std::collections::{BTreeMap, HashMap};
 
-use layerguard_ros2::from_wire::{WORKPIECE_FRAME, markers, tcp_pose};
-use layerguard_ros2::msgs::{self, Header, Marker, RosType, Time, Transform};
-use layerguard_ros2::{ros_topic, to_ros};
+use layerguard_ros2::msgs::{self, Marker, RosType};
+use layerguard_ros2::{from_wire, ros_topic};
 use layerguard_wire::msg::{Alert, DefectReport, RobotState, SegmentedWindow};
-use layerguard_wire::{encode, points};
+use layerguard_wire::points;
 
 /// The viewer's channels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -106,10 +105,11 @@ pub struct SceneParams {
 
 /// The viewer's state.
 pub struct Scene {
-    cell: String,
     params: SceneParams,
     /// Windows waiting for their report (their layer), oldest first.
     pending: BTreeMap<u64, Vec<[f32; 3]>>,
+    /// The layer of reports that came before their window.
+    early: BTreeMap<u64, u32>,
     layer: Option<u32>,
     voxels: HashMap<[i32; 3], [f32; 3]>,
     markers: Vec<Marker>,
@@ -121,12 +121,12 @@ pub struct Scene {
 const PENDING: usize = 16;
 
 impl Scene {
-    /// An empty scene of `cell`.
-    pub fn new(cell: &str, params: SceneParams) -> Self {
+    /// An empty scene.
+    pub fn new(params: SceneParams) -> Self {
         Self {
-            cell: cell.to_owned(),
             params,
             pending: BTreeMap::new(),
+            early: BTreeMap::new(),
             layer: None,
             voxels: HashMap::new(),
             markers: Vec::new(),
@@ -134,40 +134,49 @@ impl Scene {
         }
     }
 
-    fn ros(&self, path: &str, payload: &[u8], channel: Channel, stamp_ns: u64) -> Vec<Out> {
-        // A message that came off the bus decoded: its ROS form cannot fail to build.
-        to_ros(&self.cell, path, payload)
-            .unwrap_or_default()
-            .into_iter()
-            .filter(|m| m.ty == channel.ty())
-            .map(|m| Out {
-                channel,
-                stamp_ns,
-                cdr: m.cdr,
-            })
-            .collect()
-    }
-
-    /// A segmented window: shown now, added to its layer when its report comes.
+    /// A segmented window: shown now, added to its layer when its report comes (or at once,
+    /// if its report came first: the two arrive on different keys).
     pub fn on_window(&mut self, w: &SegmentedWindow) -> Vec<Out> {
-        let pts = points::unpack_xyz(&w.points).unwrap_or_default();
-        self.pending
-            .insert(w.window, pts.iter().map(|p| [p.x, p.y, p.z]).collect());
-        while self.pending.len() > PENDING {
-            self.pending.pop_first();
+        let pts: Vec<[f32; 3]> = points::unpack_xyz(&w.points)
+            .unwrap_or_default()
+            .iter()
+            .map(|p| [p.x, p.y, p.z])
+            .collect();
+        // Bytes that came off the bus decoded, so their points unpack; a window without any
+        // shows nothing.
+        let mut out: Vec<Out> = from_wire::cloud(w.header.stamp_ns, &w.points)
+            .map(|cdr| Out {
+                channel: Channel::Window,
+                stamp_ns: w.header.stamp_ns,
+                cdr,
+            })
+            .into_iter()
+            .collect();
+        match self.early.remove(&w.window) {
+            Some(layer) if Some(layer) == self.layer => {
+                self.join(&pts);
+                out.push(self.layer_cloud(w.header.stamp_ns));
+            }
+            // Its report named a layer that is over: not shown in the current one.
+            Some(_) => {}
+            None => {
+                self.pending.insert(w.window, pts);
+                while self.pending.len() > PENDING {
+                    self.pending.pop_first();
+                }
+            }
         }
-        self.ros(
-            "cloud/segmented",
-            &encode(w),
-            Channel::Window,
-            w.header.stamp_ns,
-        )
+        out
     }
 
     /// A report: its window joins the layer cloud, the layer's markers grow.
     pub fn on_report(&mut self, r: &DefectReport) -> Vec<Out> {
         let stamp = r.header.stamp_ns;
-        let mut out = self.ros("defects/report", &encode(r), Channel::Report, stamp);
+        let mut out = vec![Out {
+            channel: Channel::Report,
+            stamp_ns: stamp,
+            cdr: from_wire::json(r),
+        }];
         if r.surface_points == 0 {
             self.pending.remove(&r.window);
             return out;
@@ -177,37 +186,17 @@ impl Scene {
             self.voxels.clear();
             self.markers.clear();
         }
-        if let Some(pts) = self.pending.remove(&r.window) {
-            let v = self.params.voxel_mm;
-            for p in pts {
-                if !p.iter().all(|c| c.is_finite()) {
-                    continue;
+        match self.pending.remove(&r.window) {
+            Some(pts) => self.join(&pts),
+            None => {
+                self.early.insert(r.window, r.layer);
+                while self.early.len() > PENDING {
+                    self.early.pop_first();
                 }
-                let key = p.map(|c| (c / v).floor() as i32);
-                if self.voxels.len() >= self.params.max_layer_points
-                    && !self.voxels.contains_key(&key)
-                {
-                    self.points_left_out += 1;
-                    continue;
-                }
-                self.voxels.insert(key, p);
             }
         }
-        let header = Header {
-            stamp: Time::from_ns(stamp),
-            frame_id: WORKPIECE_FRAME.into(),
-        };
-        let metres: Vec<[f32; 3]> = self
-            .voxels
-            .values()
-            .map(|p| p.map(|c| c / 1000.0))
-            .collect();
-        out.push(Out {
-            channel: Channel::Layer,
-            stamp_ns: stamp,
-            cdr: msgs::point_cloud_xyz(&header, &metres),
-        });
-        let new = markers(r);
+        out.push(self.layer_cloud(stamp));
+        let new = from_wire::markers(r);
         if !new.is_empty() || self.markers.is_empty() {
             self.markers.extend(new);
             out.push(Out {
@@ -219,36 +208,61 @@ impl Scene {
         out
     }
 
+    /// Adds a window's points to the layer, one per voxel.
+    fn join(&mut self, pts: &[[f32; 3]]) {
+        let v = self.params.voxel_mm;
+        for p in pts {
+            if !p.iter().all(|c| c.is_finite()) {
+                continue;
+            }
+            let key = p.map(|c| (c / v).floor() as i32);
+            if self.voxels.len() >= self.params.max_layer_points && !self.voxels.contains_key(&key)
+            {
+                self.points_left_out += 1;
+                continue;
+            }
+            self.voxels.insert(key, *p);
+        }
+    }
+
+    fn layer_cloud(&self, stamp_ns: u64) -> Out {
+        let metres: Vec<[f32; 3]> = self
+            .voxels
+            .values()
+            .map(|p| p.map(|c| c / 1000.0))
+            .collect();
+        Out {
+            channel: Channel::Layer,
+            stamp_ns,
+            cdr: msgs::point_cloud_xyz(&from_wire::header(stamp_ns), &metres),
+        }
+    }
+
     /// A robot sample: the TCP pose and frame.
     pub fn on_state(&mut self, s: &RobotState) -> Vec<Out> {
-        let stamp = s.header.stamp_ns;
-        let header = Header {
-            stamp: Time::from_ns(stamp),
-            frame_id: WORKPIECE_FRAME.into(),
-        };
-        let pose = tcp_pose(s);
-        let tf = Transform {
-            header: header.clone(),
-            child_frame_id: layerguard_ros2::from_wire::TCP_FRAME.into(),
-            pose,
-        };
+        let stamp_ns = s.header.stamp_ns;
+        let (pose, tf) = from_wire::tcp(s);
         vec![
             Out {
                 channel: Channel::Tcp,
-                stamp_ns: stamp,
-                cdr: msgs::pose_stamped(&header, &pose),
+                stamp_ns,
+                cdr: pose,
             },
             Out {
                 channel: Channel::Tf,
-                stamp_ns: stamp,
-                cdr: msgs::tf_message(&[tf]),
+                stamp_ns,
+                cdr: tf,
             },
         ]
     }
 
     /// An alert.
     pub fn on_alert(&mut self, a: &Alert) -> Vec<Out> {
-        self.ros("alerts", &encode(a), Channel::Alerts, a.header.stamp_ns)
+        vec![Out {
+            channel: Channel::Alerts,
+            stamp_ns: a.header.stamp_ns,
+            cdr: from_wire::json(a),
+        }]
     }
 
     /// Points in the current layer cloud.
@@ -325,7 +339,7 @@ mod tests {
 
     #[test]
     fn overlapping_windows_join_their_layer_once_per_voxel_and_a_new_layer_starts_afresh() {
-        let mut s = Scene::new("c", params());
+        let mut s = Scene::new(params());
         assert_eq!(s.on_window(&window(0, 0.0)).len(), 1);
         assert_eq!(s.layer_points(), 0, "no layer before the report");
         let out = s.on_report(&report(0, 4, 1));
@@ -351,14 +365,26 @@ mod tests {
     }
 
     #[test]
+    fn a_report_that_comes_before_its_window_still_adds_the_window() {
+        let mut s = Scene::new(params());
+        s.on_report(&report(0, 4, 1));
+        assert_eq!(s.layer_points(), 0);
+        let out = s.on_window(&window(0, 0.0));
+        assert_eq!(s.layer_points(), 40);
+        assert!(out.iter().any(|o| o.channel == Channel::Layer));
+        // A report of layer 4 for a window that arrives after layer 5 began: not in layer 5.
+        s.on_report(&report(1, 4, 0));
+        s.on_report(&report(2, 5, 0));
+        s.on_window(&window(1, 20.0));
+        assert_eq!(s.layer_points(), 0);
+    }
+
+    #[test]
     fn a_full_layer_counts_what_it_leaves_out_and_channels_round_trip_their_ids() {
-        let mut s = Scene::new(
-            "c",
-            SceneParams {
-                voxel_mm: 0.25,
-                max_layer_points: 10,
-            },
-        );
+        let mut s = Scene::new(SceneParams {
+            voxel_mm: 0.25,
+            max_layer_points: 10,
+        });
         s.on_window(&window(0, 0.0));
         s.on_report(&report(0, 1, 0));
         assert_eq!(s.layer_points(), 10);

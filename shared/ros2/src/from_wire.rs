@@ -50,90 +50,100 @@ pub fn ros_topic(cell: &str, path: &str) -> String {
     format!("/layerguard/{}/{path}", ros_cell(cell))
 }
 
-fn header(stamp_ns: u64) -> Header {
+/// A header stamped `stamp_ns` in the workpiece frame.
+pub fn header(stamp_ns: u64) -> Header {
     Header {
         stamp: Time::from_ns(stamp_ns),
         frame_id: WORKPIECE_FRAME.into(),
     }
 }
 
-fn metres(mm: &[u8]) -> Result<Vec<[f32; 3]>, DecodeError> {
-    Ok(points::unpack_xyz(mm)?
+/// A `PointCloud2` of packed millimetre `f32` triples (a wire message's `points`), in metres.
+pub fn cloud(stamp_ns: u64, points_mm: &[u8]) -> Result<Vec<u8>, DecodeError> {
+    let metres: Vec<[f32; 3]> = points::unpack_xyz(points_mm)?
         .iter()
         .map(|p| [p.x / 1000.0, p.y / 1000.0, p.z / 1000.0])
-        .collect())
+        .collect();
+    Ok(msgs::point_cloud_xyz(&header(stamp_ns), &metres))
 }
 
-fn json<T: serde::Serialize>(v: &T) -> Vec<u8> {
+/// A `std_msgs/String` holding `v` as JSON.
+pub fn json<T: serde::Serialize>(v: &T) -> Vec<u8> {
     // The wire types are plain data: serialising them to JSON cannot fail.
     msgs::string(&serde_json::to_string(v).unwrap_or_default())
+}
+
+/// The TCP of a robot sample as a `PoseStamped` and a `TFMessage` (`workpiece` → `tcp`).
+pub fn tcp(s: &RobotState) -> (Vec<u8>, Vec<u8>) {
+    let pose = tcp_pose(s);
+    let h = header(s.header.stamp_ns);
+    let tf = Transform {
+        header: h.clone(),
+        child_frame_id: TCP_FRAME.into(),
+        pose,
+    };
+    (msgs::pose_stamped(&h, &pose), msgs::tf_message(&[tf]))
 }
 
 /// The ROS messages of one layerguard message published on `path` (the key after
 /// `layerguard/<cell>/`) in `cell`. A path with no ROS form (the raw profiles, health) gives
 /// none; bytes that do not decode as the path's message give the error.
 pub fn to_ros(cell: &str, path: &str, payload: &[u8]) -> Result<Vec<RosMessage>, DecodeError> {
-    let topic = |p: &str| ros_topic(cell, p);
-    let one = |p: &str, ty, cdr| {
-        vec![RosMessage {
-            topic: topic(p),
-            ty,
-            cdr,
-        }]
+    let one = |p: &str, ty, cdr| RosMessage {
+        topic: ros_topic(cell, p),
+        ty,
+        cdr,
     };
     Ok(match path {
         "cloud/workpiece" => {
             let c: CloudChunk = decode(payload)?;
-            let cdr = msgs::point_cloud_xyz(&header(c.header.stamp_ns), &metres(&c.points)?);
-            one(path, RosType::PointCloud2, cdr)
+            vec![one(
+                path,
+                RosType::PointCloud2,
+                cloud(c.header.stamp_ns, &c.points)?,
+            )]
         }
         "cloud/segmented" => {
             let w: SegmentedWindow = decode(payload)?;
-            let cdr = msgs::point_cloud_xyz(&header(w.header.stamp_ns), &metres(&w.points)?);
-            one(path, RosType::PointCloud2, cdr)
+            vec![one(
+                path,
+                RosType::PointCloud2,
+                cloud(w.header.stamp_ns, &w.points)?,
+            )]
         }
         "defects/report" => {
             let r: DefectReport = decode(payload)?;
-            let mut out = one(
-                "defects/markers",
-                RosType::MarkerArray,
-                msgs::marker_array(&markers(&r)),
-            );
-            out.extend(one(path, RosType::String, json(&r)));
-            out
+            vec![
+                one(
+                    "defects/markers",
+                    RosType::MarkerArray,
+                    msgs::marker_array(&markers(&r)),
+                ),
+                one(path, RosType::String, json(&r)),
+            ]
         }
         "robot/state" => {
-            let s: RobotState = decode(payload)?;
-            let pose = tcp_pose(&s);
-            let h = header(s.header.stamp_ns);
-            let tf = Transform {
-                header: h.clone(),
-                child_frame_id: TCP_FRAME.into(),
-                pose,
-            };
-            let mut out = one(
-                "robot/tcp",
-                RosType::PoseStamped,
-                msgs::pose_stamped(&h, &pose),
-            );
-            out.push(RosMessage {
-                topic: "/tf".into(),
-                ty: RosType::TfMessage,
-                cdr: msgs::tf_message(&[tf]),
-            });
-            out
+            let (pose, tf) = tcp(&decode::<RobotState>(payload)?);
+            vec![
+                one("robot/tcp", RosType::PoseStamped, pose),
+                RosMessage {
+                    topic: "/tf".into(),
+                    ty: RosType::TfMessage,
+                    cdr: tf,
+                },
+            ]
         }
-        "alerts" => one(path, RosType::String, json(&decode::<Alert>(payload)?)),
-        "robot/command" => one(
+        "alerts" => vec![one(path, RosType::String, json(&decode::<Alert>(payload)?))],
+        "robot/command" => vec![one(
             path,
             RosType::String,
             json(&decode::<RobotCommand>(payload)?),
-        ),
-        "robot/reply" => one(
+        )],
+        "robot/reply" => vec![one(
             path,
             RosType::String,
             json(&decode::<CommandReply>(payload)?),
-        ),
+        )],
         _ => Vec::new(),
     })
 }
