@@ -142,7 +142,8 @@ fn recorded_reports(file: &Path) -> anyhow::Result<BTreeMap<u64, (DefectClass, u
 /// The demo's recording (`<dir>/out/recording.mcap`): the Python `mcap` package reads it, its
 /// ROS 2 channels decode by `mcap-ros2-support` and again by `rosbags`' own Humble types
 /// (recording_check.py), and replayed through fresh cleaning and inspector services it gives
-/// the same defect reports, window for window.
+/// the same defect reports, window for window (on the windows both have: a service that falls
+/// behind drops a window, counted).
 fn the_recording_reads_in_outside_tools_and_replays_to_the_same_reports(
     dir: &Path,
 ) -> anyhow::Result<()> {
@@ -192,17 +193,44 @@ fn the_recording_reads_in_outside_tools_and_replays_to_the_same_reports(
         dir,
     )?;
     eprintln!("{text}");
-    wait_until(Duration::from_secs(60), "every window's report", || {
-        reports.len() >= recorded.len()
+    // The replay's services and the live ones may each drop a window when they fall behind
+    // (the cleaning and inspector workers drop the oldest waiting window, counted): wait for
+    // the replay's last window, then judge the windows both have.
+    let last = recorded.keys().next_back().copied().unwrap_or(0);
+    wait_until(Duration::from_secs(60), "the replay's last window", || {
+        reports.all().iter().any(|r| r.window >= last)
     })?;
     let replayed: BTreeMap<u64, (DefectClass, usize)> = reports
         .all()
         .into_iter()
         .map(|r| (r.window, (r.class, r.regions.len())))
         .collect();
-    assert_eq!(
-        replayed, recorded,
-        "replayed (left) and recorded (right) reports"
+    let both: Vec<u64> = recorded
+        .keys()
+        .filter(|w| replayed.contains_key(w))
+        .copied()
+        .collect();
+    for w in &both {
+        assert_eq!(
+            replayed[w], recorded[w],
+            "window {w}: replayed (left), recorded (right)"
+        );
+    }
+    assert!(
+        both.len() * 5 >= recorded.len() * 4,
+        "only {} of {} recorded windows replayed: {replayed:?} / {recorded:?}",
+        both.len(),
+        recorded.len()
+    );
+    assert!(
+        both.iter().any(|w| recorded[w].0 == DefectClass::Bulge),
+        "no bulge window in both: {replayed:?} / {recorded:?}"
+    );
+    eprintln!(
+        "replay: {} windows, recording: {}, {} in both, each the same",
+        replayed.len(),
+        recorded.len(),
+        both.len()
     );
     rt.block_on(async { session.close().await })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
